@@ -1,0 +1,160 @@
+"""Geometric conventions, written once.
+
+World frame
+    Habitat / MP3D ``.glb`` convention: metres, **y up**; the ground plane is (x, z).
+    Positions are ``[x, y, z]``. A graph node is the agent's **foot** position (on the floor).
+
+Heading
+    A heading ``h`` (radians) is a direction in the ground plane, measured **clockwise seen from
+    above** (turning right increases it). Heading 0 looks along world **+z**; the forward unit
+    vector in (x, z) is ``(-sin h, cos h)``: +z -> 0, -x -> pi/2, -z -> pi, +x -> 3pi/2.
+    This is DC-VLN's convention (its ``theta = -(heading - pi)/2`` quaternion, and edge angle
+    ``atan2(dz, dx) - pi/2``). Headings are kept in [0, 2pi).
+
+Panorama
+    12 views at headings ``h0 + k * 30 deg``, k = 0..11, i.e. clockwise from the agent's heading.
+
+Polar grid (the 120 x 12 waypoint heatmap / obstacle map)
+    * row ``i`` (0..119): relative angle ``i * 3 deg`` clockwise from the agent's heading; a
+      direction belongs to the **nearest** row (``round(angle / 3deg) mod 120``), so row i
+      covers ``[3i - 1.5, 3i + 1.5)`` degrees. Row 0 is straight ahead.
+    * column ``d`` (0..11): horizontal distance in ``[0.25 (d+1), 0.25 (d+2))`` m, so the grid
+      covers [0.25, 3.25) m; a cell is decoded at its **lower edge** ``0.25 (d+1)`` m (as
+      DC-VLN decodes waypoints).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+NUM_ANGLES = 120
+NUM_DISTANCES = 12
+ANGLE_BIN = 2.0 * math.pi / NUM_ANGLES  # 3 degrees, radians
+DISTANCE_BIN = 0.25  # metres
+MIN_RANGE = DISTANCE_BIN  # 0.25 m: lower edge of column 0
+MAX_RANGE = DISTANCE_BIN * (NUM_DISTANCES + 1)  # 3.25 m: upper edge of column 11
+NUM_VIEWS = 12
+VIEW_STEP = 2.0 * math.pi / NUM_VIEWS  # 30 degrees
+ROWS_PER_VIEW = NUM_ANGLES // NUM_VIEWS  # 10
+UP = np.array([0.0, 1.0, 0.0])
+
+
+def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
+    """Wrap radians to [0, 2pi)."""
+    out = np.mod(a, 2.0 * math.pi)
+    # np.mod can return exactly 2pi for tiny negative inputs through rounding.
+    out = np.where(out >= 2.0 * math.pi, 0.0, out)
+    return float(out) if np.ndim(out) == 0 else out
+
+
+def heading_to_direction(heading: np.ndarray | float) -> np.ndarray:
+    """Unit forward vector(s) in the ground plane for heading(s) in radians.
+
+    Returns ``(..., 2)`` arrays of ``(dx, dz)`` = ``(-sin h, cos h)``.
+    """
+    h = np.asarray(heading, dtype=np.float64)
+    return np.stack([-np.sin(h), np.cos(h)], axis=-1)
+
+
+def heading_to_direction3(heading: np.ndarray | float) -> np.ndarray:
+    """Unit forward vector(s) in 3-D world coordinates ``(..., 3)`` with y = 0."""
+    d = heading_to_direction(heading)
+    return np.stack([d[..., 0], np.zeros_like(d[..., 0]), d[..., 1]], axis=-1)
+
+
+def direction_to_heading(dx: np.ndarray | float, dz: np.ndarray | float) -> np.ndarray | float:
+    """Heading (radians, clockwise from +z, in [0, 2pi)) of a ground-plane vector ``(dx, dz)``."""
+    return wrap_angle(np.arctan2(dz, dx) - math.pi / 2.0)
+
+
+def view_headings(agent_heading: float = 0.0) -> np.ndarray:
+    """Headings (radians) of the 12 panorama views, clockwise from the agent's heading."""
+    return wrap_angle(agent_heading + VIEW_STEP * np.arange(NUM_VIEWS))
+
+
+def angle_index(relative_angle: np.ndarray | float) -> np.ndarray:
+    """Nearest 3-degree row (0..119) of a relative clockwise angle in radians."""
+    a = np.asarray(wrap_angle(relative_angle), dtype=np.float64)
+    return (np.floor(a / ANGLE_BIN + 0.5).astype(np.int64)) % NUM_ANGLES
+
+
+def distance_index(distance: np.ndarray | float) -> np.ndarray:
+    """Column (0..11) of a horizontal distance in metres, or -1 outside [0.25, 3.25)."""
+    d = np.asarray(distance, dtype=np.float64)
+    k = np.floor(d / DISTANCE_BIN).astype(np.int64)
+    return np.where((k >= 1) & (k <= NUM_DISTANCES), k - 1, -1)
+
+
+def row_angle(row: np.ndarray | int) -> np.ndarray:
+    """Relative clockwise angle (radians) at the centre of row(s)."""
+    return np.asarray(row, dtype=np.float64) * ANGLE_BIN
+
+
+def column_distance(col: np.ndarray | int) -> np.ndarray:
+    """Decoded distance (metres) of column(s): the bin's lower edge, 0.25 (d+1)."""
+    return (np.asarray(col, dtype=np.float64) + 1.0) * DISTANCE_BIN
+
+
+def world_to_polar(
+    source_xz: np.ndarray, source_heading: float, target_xz: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Relative clockwise angle (radians, [0, 2pi)) and horizontal distance (m) of targets.
+
+    ``source_xz``: (2,) ground-plane position (x, z); ``target_xz``: (..., 2).
+    """
+    delta = np.asarray(target_xz, dtype=np.float64) - np.asarray(source_xz, dtype=np.float64)
+    world_heading = direction_to_heading(delta[..., 0], delta[..., 1])
+    return wrap_angle(world_heading - source_heading), np.hypot(delta[..., 0], delta[..., 1])
+
+
+def polar_to_world(
+    source_xz: np.ndarray, source_heading: float, relative_angle: np.ndarray, distance: np.ndarray
+) -> np.ndarray:
+    """Ground-plane (x, z) of points at a relative clockwise angle and distance: (..., 2)."""
+    d = heading_to_direction(source_heading + np.asarray(relative_angle, dtype=np.float64))
+    r = np.asarray(distance, dtype=np.float64)[..., None]
+    return np.asarray(source_xz, dtype=np.float64) + d * r
+
+
+def world_to_cell(
+    source_xz: np.ndarray, source_heading: float, target_xz: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(row, column) of targets on the polar grid; column -1 where out of range."""
+    ang, dist = world_to_polar(source_xz, source_heading, target_xz)
+    return angle_index(ang), distance_index(dist)
+
+
+def cell_to_world(
+    source_xz: np.ndarray, source_heading: float, row: np.ndarray, col: np.ndarray
+) -> np.ndarray:
+    """Ground-plane (x, z) of decoded cells (row angle, lower-edge distance): (..., 2)."""
+    return polar_to_world(source_xz, source_heading, row_angle(row), column_distance(col))
+
+
+def camera_basis(heading: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Right, up, forward unit vectors (world) of a level camera looking along ``heading``.
+
+    Right is the forward direction turned clockwise by 90 degrees (at heading 0: forward +z,
+    right -x, up +y).
+    """
+    forward = heading_to_direction3(heading)
+    right = heading_to_direction3(heading + math.pi / 2.0)
+    return right, UP.copy(), forward
+
+
+def pinhole_intrinsics(width: int, height: int, hfov_deg: float) -> np.ndarray:
+    """3x3 intrinsic matrix with square pixels for a horizontal field of view in degrees."""
+    fx = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
+    return np.array([[fx, 0.0, width / 2.0], [0.0, fx, height / 2.0], [0.0, 0.0, 1.0]])
+
+
+def world_to_camera_extrinsic(position: np.ndarray, heading: float) -> np.ndarray:
+    """4x4 world->camera matrix in the OpenCV camera frame (x right, y down, z forward)."""
+    right, up, forward = camera_basis(heading)
+    rot = np.stack([right, -up, forward])  # rows: camera axes expressed in world
+    ext = np.eye(4)
+    ext[:3, :3] = rot
+    ext[:3, 3] = -rot @ np.asarray(position, dtype=np.float64)
+    return ext

@@ -1,0 +1,1 @@
+"""Scene meshes: the stored format, procedural houses and real-mesh import."""
