@@ -1,7 +1,5 @@
 """Navigable space of a scene for one embodiment: the single source of open space.
 
-CONTRACT (implementation in progress; signatures are fixed, other modules code against them).
-
 A multi-level height field built by vertical ray casting on a regular (x, z) grid of
 ``cell_size`` metres (y-up world). Each grid cell holds up to ``max_layers`` walkable floor
 surfaces (heights in metres); a surface is walkable when its slope is at most ``max_slope``
@@ -9,16 +7,56 @@ and it has ``agent_height`` of headroom. Neighbouring surfaces connect when thei
 differ by at most ``max_climb`` (steps, stairs, ramps). Surfaces nearer than ``agent_radius``
 to a ledge, wall or drop are eroded; components smaller than ``min_component_area`` m^2 are
 dropped (table tops, beds). All point arguments are world ``[x, y, z]`` foot positions.
+
+Implementation notes
+    * Grid: cell ``(row, col)`` covers ``x in [x0 + col*cs, x0 + (col+1)*cs)`` and
+      ``z in [z0 + row*cs, z0 + (row+1)*cs)`` with ``(x0, z0)`` the mesh's minimum corner; the
+      surface height of a cell is sampled by one vertical ray through the cell centre.
+      Layers are ordered from the lowest surface up (layer 0 lowest); when a cell has more
+      than ``max_layers`` walkable surfaces the highest ones are dropped.
+    * Orientation: the mesh's global winding is taken from the first hits from above (an
+      outside face, so it should face up; real collision meshes are often inverted). Hits of
+      one ray within 0.1 mm are merged. A floor is a merged hit with an up-facing flat face
+      (``n_y >= cos(max_slope)``) and no down-facing one, whose next hit above (if any) is
+      down-facing only and at least ``agent_height`` higher; an up-facing face above means the
+      gap is the inside of a solid (a wall standing on the floor). This needs consistently
+      wound geometry; coincident faces (wall bottom on floor top), which Embree may report
+      only once, are handled by checking both ends of the gap. With ``winding="auto"`` a mesh
+      where this keeps under half the unoriented floors (open or inconsistently wound, like
+      the hospital collision mesh) falls back to ``|n_y|`` floors and headroom only.
+    * Erosion: a walkable surface is a *boundary* surface when one of its 8 neighbour cells
+      has no surface within ``max_climb`` of it (or lies off the grid). Its clearance is the
+      distance from its centre to the nearest point of such a cell (``cs/2`` orthogonal,
+      ``cs/sqrt(2)`` diagonal); clearance elsewhere is the multi-source Dijkstra distance
+      over the 8-connected surface graph (octile metric: at most ~8 % above Euclidean).
+      A surface is navigable when its clearance is at least ``agent_radius``.
+    * Motion (segments, collision distance, steps) is an exact grid traversal of the
+      straight line (Amanatides-Woo), moving between 4-neighbour cells only, following the
+      connected layer; a line fails where it first enters a non-navigable cell (the
+      returned distance is that cell's entry point along the line).
+    * Geodesics: Dijkstra over navigable surfaces, 8-connected (diagonal moves only when both
+      orthogonal cells are navigable and connected: no corner cutting), edge length
+      ``sqrt(horizontal^2 + dh^2)``, so lengths carry the octile overestimate (<= ~8 %).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
+import math
 from pathlib import Path
 
 import numpy as np
 
-from pipeline.scenes.mesh import SceneMesh
+from pipeline.io import InputError, savez_atomic
+from pipeline.scenes.mesh import SceneMesh, raycasting_scene
+
+FORMAT_VERSION = 1
+# The 8 neighbour offsets (d_row = d_z, d_col = d_x); the first four are the orthogonal ones.
+DIRS = np.array([[0, 1], [1, 0], [0, -1], [-1, 0], [1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=np.int64)
+_DIR_LUT = np.full((3, 3), -1, dtype=np.int64)
+_DIR_LUT[DIRS[:, 0] + 1, DIRS[:, 1] + 1] = np.arange(8)
+_MERGE_EPS = 1e-4  # m: hits of one ray closer than this are one surface (shared edges)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -33,6 +71,202 @@ class NavConfig:
     max_layers: int = 4
     min_component_area: float = 4.0
     require_ceiling: bool = False  # drop surfaces with nothing above them (roofs) when true
+    # "oriented": use face winding to reject the inside of solids; "ignore": |n_y| only;
+    # "auto": oriented unless that keeps under half the surfaces (open/inconsistent meshes).
+    winding: str = "auto"
+
+    def validate(self) -> None:
+        """Raise ValueError on out-of-range settings."""
+        checks = {
+            "agent_height": self.agent_height > 0,
+            "agent_radius": self.agent_radius >= 0,
+            "max_climb": self.max_climb >= 0,
+            "max_slope": 0 < self.max_slope < 90,
+            "cell_size": self.cell_size > 0,
+            "max_layers": int(self.max_layers) >= 1,
+            "min_component_area": self.min_component_area >= 0,
+            "winding": self.winding in ("auto", "oriented", "ignore"),
+        }
+        bad = [k for k, ok in checks.items() if not ok]
+        if bad:
+            raise ValueError(f"NavConfig: invalid {', '.join(f'{k}={getattr(self, k)!r}' for k in bad)}")
+
+
+# ----------------------------------------------------------------------------- build helpers
+
+
+def _cast_hits(
+    mesh: SceneMesh, xs: np.ndarray, zs: np.ndarray, top: float, nthreads: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """All hits of downward rays through the cell centres, sorted by (ray, y descending).
+
+    Returns ``ray`` (flat cell index ``row*W + col``), ``y`` (m) and ``ny`` (face normal y).
+    """
+    import open3d as o3d
+
+    scene = raycasting_scene(mesh, nthreads=nthreads)
+    normals_y = mesh.face_normals()[:, 1]
+    gx, gz = np.meshgrid(xs.astype(np.float32), zs.astype(np.float32))
+    n = gx.size
+    rays_out, y_out, ny_out = [], [], []
+    chunk = 1 << 20
+    for s in range(0, n, chunk):
+        e = min(n, s + chunk)
+        rays = np.zeros((e - s, 6), np.float32)
+        rays[:, 0], rays[:, 1], rays[:, 2], rays[:, 4] = gx.ravel()[s:e], top, gz.ravel()[s:e], -1.0
+        res = scene.list_intersections(o3d.core.Tensor(rays), nthreads=nthreads)
+        rid = res["ray_ids"].numpy().astype(np.int64) + s
+        t = res["t_hit"].numpy().astype(np.float64)
+        prim = res["primitive_ids"].numpy().astype(np.int64)
+        rays_out.append(rid)
+        y_out.append(top - t)
+        ny_out.append(normals_y[prim])
+    ray = np.concatenate(rays_out)
+    y = np.concatenate(y_out)
+    ny = np.concatenate(ny_out)
+    order = np.lexsort((-y, ray))
+    return ray[order], y[order], ny[order]
+
+
+def _walkable_heights(
+    ray: np.ndarray, y: np.ndarray, ny: np.ndarray, shape: tuple[int, int], config: NavConfig
+) -> np.ndarray:
+    """(L, H, W) float32 walkable surface heights (NaN none), layer 0 lowest."""
+    h, w = shape
+    if len(ray) == 0:
+        return np.full((1, h, w), np.nan, np.float32)
+    # Merge coincident hits of one ray (shared triangle edges, coplanar faces).
+    new_group = np.r_[True, (ray[1:] != ray[:-1]) | (y[:-1] - y[1:] > _MERGE_EPS)]
+    starts = np.flatnonzero(new_group)
+    ray, y = ray[starts], y[starts]
+    cos_slope = math.cos(math.radians(config.max_slope))
+    first = np.r_[True, ray[1:] != ray[:-1]]
+    # Global winding: the first hit from above is an outside face, so it should face up.
+    sign = 1.0 if np.mean(ny[starts][first] >= 0) >= 0.5 else -1.0
+    up = np.maximum.reduceat(sign * ny, starts) >= cos_slope
+    down_any = np.minimum.reduceat(sign * ny, starts) < -1e-3
+    up_any = np.maximum.reduceat(sign * ny, starts) > 1e-3
+    # Free interval above a floor: bounded below by an up-facing face only and above by a
+    # down-facing face only (or nothing); an up-facing face above means we are inside a solid.
+    above_ok = np.r_[True, down_any[:-1] & ~up_any[:-1]] | first
+    gap = np.where(first, np.inf, np.r_[np.inf, y[:-1] - y[1:]])
+    loose = ((up | (np.minimum.reduceat(sign * ny, starts) <= -cos_slope))) & (gap >= config.agent_height)
+    ok = loose & up & ~down_any & above_ok
+    if config.winding == "ignore" or (config.winding == "auto" and ok.sum() < 0.5 * loose.sum()):
+        ok = loose
+    if config.require_ceiling:
+        ok &= ~first
+    ray, y = ray[ok], y[ok]
+    if len(ray) == 0:
+        return np.full((1, h, w), np.nan, np.float32)
+    # Rank from the bottom within each ray (hits are sorted by y descending).
+    last = np.r_[ray[1:] != ray[:-1], True]
+    group_end = np.flatnonzero(last)
+    end_of = np.repeat(group_end, np.diff(np.r_[-1, group_end]))
+    rank = end_of - np.arange(len(ray))
+    keep = rank < config.max_layers
+    layers = int(rank[keep].max()) + 1
+    heights = np.full((layers, h * w), np.nan, np.float32)
+    heights[rank[keep], ray[keep]] = y[keep]
+    return heights.reshape(layers, h, w)
+
+
+def _shift(a: np.ndarray, dr: int, dc: int, fill: float | int) -> np.ndarray:
+    """``out[..., r, c] = a[..., r + dr, c + dc]`` (``fill`` off the grid)."""
+    out = np.full_like(a, fill)
+    h, w = a.shape[-2:]
+    rs, re = max(0, -dr), min(h, h - dr)
+    cs, ce = max(0, -dc), min(w, w - dc)
+    if rs < re and cs < ce:
+        out[..., rs:re, cs:ce] = a[..., rs + dr : re + dr, cs + dc : ce + dc]
+    return out
+
+
+def _neighbour_layers(heights: np.ndarray, max_climb: float) -> np.ndarray:
+    """(8, L, H, W) int8: layer of the neighbour cell in direction d within ``max_climb`` of
+    each surface (the nearest in height), -1 where none or no surface."""
+    layers = heights.shape[0]
+    out = np.full((8,) + heights.shape, -1, np.int8)
+    for d, (dr, dc) in enumerate(DIRS):
+        nb = _shift(heights, int(dr), int(dc), np.nan)
+        diff = np.abs(heights[:, None] - nb[None, :])  # (L, L', H, W)
+        diff = np.where(np.isnan(diff), np.inf, diff)
+        best = np.argmin(diff, axis=1) if layers > 1 else np.zeros(heights.shape, np.int64)
+        dmin = np.take_along_axis(diff, best[:, None], axis=1)[:, 0]
+        out[d] = np.where(dmin <= max_climb + 1e-6, best, -1).astype(np.int8)
+    return out
+
+
+def _neighbour_edges(
+    nbr: np.ndarray, mask: np.ndarray, directions: range | list[int]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Edges (src, dst flat node ids, direction) between ``mask`` surfaces along ``directions``."""
+    layers, h, w = mask.shape
+    src, dst, dirs = [], [], []
+    for d in directions:
+        dr, dc = int(DIRS[d, 0]), int(DIRS[d, 1])
+        l, r, c = np.nonzero(mask & (nbr[d] >= 0))
+        l2 = nbr[d, l, r, c].astype(np.int64)
+        r2, c2 = r + dr, c + dc
+        ok = mask[l2, r2, c2]
+        if d >= 4:  # diagonal: both orthogonal chains must be navigable and reach the same layer
+            for a, b in (((dr, 0), (0, dc)), ((0, dc), (dr, 0))):
+                da, db = _DIR_LUT[a[0] + 1, a[1] + 1], _DIR_LUT[b[0] + 1, b[1] + 1]
+                la = nbr[da, l, r, c].astype(np.int64)
+                ra, ca = r + a[0], c + a[1]
+                lac = np.maximum(la, 0)
+                lb = nbr[db, lac, ra, ca]
+                ok &= (la >= 0) & mask[lac, ra, ca] & (lb == l2)
+        src.append(((l * h + r) * w + c)[ok])
+        dst.append(((l2 * h + r2) * w + c2)[ok])
+        dirs.append(np.full(int(ok.sum()), d, np.int64))
+    return np.concatenate(src), np.concatenate(dst), np.concatenate(dirs)
+
+
+def _boundary_distance(heights: np.ndarray, nbr: np.ndarray, cell: float) -> np.ndarray:
+    """(L, H, W) float32 horizontal distance (m, octile) from each surface to the nearest
+    point of a cell with no connected surface; NaN where no surface, inf if none reachable."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    exists = ~np.isnan(heights)
+    n = heights.size
+    missing = (nbr < 0) & exists[None]
+    init = np.full(heights.shape, np.inf)
+    init[missing[4:].any(axis=0)] = cell * math.sqrt(0.5)
+    init[missing[:4].any(axis=0)] = cell * 0.5
+    src, dst, dirs = _neighbour_edges(nbr, exists, range(8))
+    weight = np.where(dirs < 4, cell, cell * math.sqrt(2.0))
+    seeds = np.flatnonzero(np.isfinite(init.ravel()))
+    super_node = n
+    rows = np.r_[src, np.full(len(seeds), super_node)]
+    cols = np.r_[dst, seeds]
+    vals = np.r_[weight, init.ravel()[seeds]]
+    graph = coo_matrix((vals, (rows, cols)), shape=(n + 1, n + 1)).tocsr()
+    dist = dijkstra(graph, directed=True, indices=super_node)[:n]
+    out = dist.reshape(heights.shape).astype(np.float32)
+    out[~exists] = np.nan
+    return out
+
+
+def _label_components(nbr: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(L, H, W) int32 4-connected component labels of ``mask`` surfaces (-1 elsewhere)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = mask.size
+    src, dst, _ = _neighbour_edges(nbr, mask, range(4))
+    graph = coo_matrix((np.ones(len(src), np.int8), (src, dst)), shape=(n, n)).tocsr()
+    _, labels = connected_components(graph, directed=False)
+    labels = labels.reshape(mask.shape)
+    out = np.full(mask.shape, -1, np.int32)
+    if mask.any():
+        _, dense = np.unique(labels[mask], return_inverse=True)
+        out[mask] = dense.ravel()
+    return out
+
+
+# ----------------------------------------------------------------------------- the model
 
 
 class NavigabilityModel:
@@ -40,46 +274,258 @@ class NavigabilityModel:
 
     config: NavConfig
 
+    def __init__(
+        self,
+        config: NavConfig,
+        origin: tuple[float, float],
+        heights: np.ndarray,
+        boundary_dist: np.ndarray,
+        navigable: np.ndarray,
+        component: np.ndarray,
+    ) -> None:
+        """Wrap built arrays (all (L, H, W)); use :meth:`build` or :meth:`load`."""
+        self.config = config
+        self.origin = (float(origin[0]), float(origin[1]))  # (x0, z0) of the grid corner, m
+        self.cell = float(config.cell_size)
+        self.heights = np.ascontiguousarray(heights, np.float32)  # walkable surface heights, m
+        self.boundary_dist = np.ascontiguousarray(boundary_dist, np.float32)  # m, octile
+        self.navigable = np.ascontiguousarray(navigable, bool)
+        self.component = np.ascontiguousarray(component, np.int32)
+        self.nbr = _neighbour_layers(self.heights, config.max_climb)
+        self._graph = None
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """(layers, rows (z), columns (x))."""
+        return tuple(self.heights.shape)  # type: ignore[return-value]
+
     @classmethod
     def build(cls, mesh: SceneMesh, config: NavConfig, nthreads: int = 0) -> "NavigabilityModel":
         """Ray-cast the mesh and build the model."""
-        raise NotImplementedError
+        config.validate()
+        if mesh.num_faces == 0:
+            raise ValueError("NavigabilityModel.build: the mesh has no triangles")
+        lo, hi = mesh.bounds()
+        cs = float(config.cell_size)
+        w = max(1, int(math.ceil((hi[0] - lo[0]) / cs)))
+        h = max(1, int(math.ceil((hi[2] - lo[2]) / cs)))
+        xs = lo[0] + (np.arange(w) + 0.5) * cs
+        zs = lo[2] + (np.arange(h) + 0.5) * cs
+        ray, y, ny = _cast_hits(mesh, xs, zs, hi[1] + 1.0, nthreads)
+        heights = _walkable_heights(ray, y, ny, (h, w), config)
+        nbr = _neighbour_layers(heights, config.max_climb)
+        bdist = _boundary_distance(heights, nbr, cs)
+        nav = np.nan_to_num(bdist, nan=-1.0) >= config.agent_radius - 1e-6
+        comp = _label_components(nbr, nav)
+        if comp.max(initial=-1) >= 0:
+            area = np.bincount(comp[nav]) * cs * cs
+            nav &= area[np.maximum(comp, 0)] >= config.min_component_area
+            comp = _label_components(nbr, nav)
+        return cls(config, (lo[0], lo[2]), heights, bdist, nav, comp)
+
+    # ------------------------------------------------------------------ persistence
 
     def save(self, path: str | Path) -> None:
         """Write the model to an ``.npz`` atomically."""
-        raise NotImplementedError
+        savez_atomic(
+            path,
+            format_version=np.int64(FORMAT_VERSION),
+            config_json=np.array(json.dumps(dataclasses.asdict(self.config))),
+            origin=np.array(self.origin, np.float64),
+            heights=self.heights,
+            boundary_dist=self.boundary_dist,
+            navigable=self.navigable,
+            component=self.component,
+        )
 
     @classmethod
     def load(cls, path: str | Path) -> "NavigabilityModel":
         """Read a model written by :meth:`save` (InputError on a missing or bad file)."""
-        raise NotImplementedError
+        p = Path(path)
+        if not p.is_file():
+            raise InputError(f"navigability model not found: {p}")
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                data = {k: z[k] for k in z.files}
+        except Exception as exc:  # noqa: BLE001 - any read failure is bad input
+            raise InputError(f"navigability model {p} is not a readable .npz ({exc})") from exc
+        need = ("format_version", "config_json", "origin", "heights", "boundary_dist", "navigable", "component")
+        missing = [k for k in need if k not in data]
+        if missing:
+            raise InputError(f"navigability model {p}: missing arrays {missing}")
+        if int(data["format_version"]) != FORMAT_VERSION:
+            raise InputError(f"navigability model {p}: format_version {int(data['format_version'])}, expected {FORMAT_VERSION}")
+        try:
+            config = NavConfig(**json.loads(str(data["config_json"])))
+            config.validate()
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"navigability model {p}: bad config_json ({exc})") from exc
+        heights = data["heights"]
+        if heights.ndim != 3 or heights.dtype.kind != "f":
+            raise InputError(f"navigability model {p}: heights must be a float (L, H, W) array, got {heights.dtype} {heights.shape}")
+        for k in ("boundary_dist", "navigable", "component"):
+            if data[k].shape != heights.shape:
+                raise InputError(f"navigability model {p}: {k} has shape {data[k].shape}, heights {heights.shape}")
+        if data["origin"].shape != (2,):
+            raise InputError(f"navigability model {p}: origin must have shape (2,), got {data['origin'].shape}")
+        return cls(config, tuple(data["origin"]), heights, data["boundary_dist"], data["navigable"], data["component"])
+
+    # ------------------------------------------------------------------ lookup helpers
+
+    def _cells(self, xz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(N, 2) ground points -> row, col (clipped) and an inside-the-grid mask."""
+        _, h, w = self.heights.shape
+        c = np.floor((xz[:, 0] - self.origin[0]) / self.cell)
+        r = np.floor((xz[:, 1] - self.origin[1]) / self.cell)
+        inside = np.isfinite(c) & np.isfinite(r) & (c >= 0) & (c < w) & (r >= 0) & (r < h)
+        c = np.where(inside, c, 0).astype(np.int64)
+        r = np.where(inside, r, 0).astype(np.int64)
+        return r, c, inside
+
+    def _locate(self, points: np.ndarray, max_vertical: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(N, 3) -> row, col, layer (-1 none) of the surface under each point: the nearest at
+        or below the point (a ``max_climb`` tolerance above counts as below), else the nearest
+        above, within ``max_vertical`` metres."""
+        r, c, inside = self._cells(points[:, [0, 2]])
+        hs = self.heights[:, r, c].astype(np.float64)  # (L, N)
+        d = points[None, :, 1] - hs
+        cost = np.where(d >= -self.config.max_climb, np.abs(d), np.abs(d) + 1e6)
+        cost = np.where(np.isnan(d) | (np.abs(d) > max_vertical), np.inf, cost)
+        layer = np.argmin(cost, axis=0)
+        ok = inside & np.isfinite(np.take_along_axis(cost, layer[None], axis=0)[0])
+        return r, c, np.where(ok, layer, -1)
+
+    def _centre(self, r: np.ndarray, c: np.ndarray, layer: np.ndarray) -> np.ndarray:
+        """(N, 3) world centre points of surfaces."""
+        x = self.origin[0] + (c + 0.5) * self.cell
+        z = self.origin[1] + (r + 0.5) * self.cell
+        return np.stack([x, self.heights[layer, r, c].astype(np.float64), z], axis=-1)
+
+    @staticmethod
+    def _points(points: np.ndarray) -> tuple[np.ndarray, tuple[int, ...]]:
+        p = np.asarray(points, dtype=np.float64)
+        if p.shape[-1] != 3:
+            raise ValueError(f"points must have shape (..., 3), got {p.shape}")
+        return p.reshape(-1, 3), p.shape[:-1]
+
+    # ------------------------------------------------------------------ point queries
 
     def snap(self, points: np.ndarray, max_vertical: float = 0.5) -> np.ndarray:
         """Nearest walkable (not necessarily navigable) floor point below/around each point.
 
         (..., 3) -> (..., 3); rows are NaN where no surface lies within ``max_vertical``.
+        The point keeps its (x, z); y becomes the height of the surface in its cell.
         """
-        raise NotImplementedError
+        p, lead = self._points(points)
+        r, c, layer = self._locate(p, max_vertical)
+        out = p.copy()
+        ok = layer >= 0
+        out[:, 1] = np.where(ok, self.heights[np.maximum(layer, 0), r, c], np.nan)
+        out[~ok] = np.nan
+        return out.reshape(lead + (3,))
 
     def is_navigable(self, points: np.ndarray, max_vertical: float = 0.5) -> np.ndarray:
         """(..., 3) -> (...,) bool: a navigable (eroded, kept-component) surface lies under the
         point within ``max_vertical`` metres."""
-        raise NotImplementedError
+        p, lead = self._points(points)
+        r, c, layer = self._locate(p, max_vertical)
+        ok = (layer >= 0) & self.navigable[np.maximum(layer, 0), r, c]
+        return ok.reshape(lead)
 
     def navigable_points(self) -> np.ndarray:
         """(P, 3) floor points at the centres of all navigable cells/layers."""
-        raise NotImplementedError
+        layer, r, c = np.nonzero(self.navigable)
+        return self._centre(r, c, layer)
 
     def clearance(self, points: np.ndarray) -> np.ndarray:
         """(..., 3) -> (...,) horizontal distance (m) to the nearest non-navigable cell on the
-        same surface (0 where not navigable)."""
-        raise NotImplementedError
+        same surface (0 where not navigable). Octile-metric estimate at cell resolution:
+        ``boundary distance - agent_radius``."""
+        p, lead = self._points(points)
+        r, c, layer = self._locate(p, 0.5)
+        lc = np.maximum(layer, 0)
+        ok = (layer >= 0) & self.navigable[lc, r, c]
+        val = self.boundary_dist[lc, r, c].astype(np.float64) - self.config.agent_radius
+        return np.where(ok, np.maximum(val, 0.0), 0.0).reshape(lead)
+
+    def components(self, points: np.ndarray) -> np.ndarray:
+        """(K, 3) -> (K,) int connected-component id of the navigable surface under each point
+        (-1 where not navigable)."""
+        p, lead = self._points(points)
+        r, c, layer = self._locate(p, 0.5)
+        lc = np.maximum(layer, 0)
+        ok = (layer >= 0) & self.navigable[lc, r, c]
+        return np.where(ok, self.component[lc, r, c], -1).astype(np.int64).reshape(lead)
+
+    # ------------------------------------------------------------------ line motion
+
+    def _walk(
+        self, start_xz: np.ndarray, layer: np.ndarray, direction: np.ndarray, length: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Exact grid traversal of K straight ground lines over navigable surfaces.
+
+        ``start_xz`` (K, 2) m, ``layer`` (K,) start surface layer (-1: fails at 0),
+        ``direction`` (K, 2) unit (dx, dz), ``length`` (K,) m. Returns the distance (m) at which
+        each line first enters a non-navigable cell (inf if it never does within ``length``)
+        and the row, col and layer of the last navigable cell reached.
+        """
+        k = len(start_xz)
+        r, c, inside = self._cells(start_xz)
+        lay = np.maximum(layer, 0).astype(np.int64)
+        alive = inside & (layer >= 0) & self.navigable[lay, r, c]
+        fail = np.where(alive, np.inf, 0.0)
+        step_c = np.sign(direction[:, 0]).astype(np.int64)
+        step_r = np.sign(direction[:, 1]).astype(np.int64)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            edge_x = self.origin[0] + (c + (step_c > 0)) * self.cell
+            edge_z = self.origin[1] + (r + (step_r > 0)) * self.cell
+            t_x = np.where(step_c != 0, (edge_x - start_xz[:, 0]) / direction[:, 0], np.inf)
+            t_z = np.where(step_r != 0, (edge_z - start_xz[:, 1]) / direction[:, 1], np.inf)
+            dt_x = np.where(step_c != 0, self.cell / np.abs(direction[:, 0]), np.inf)
+            dt_z = np.where(step_r != 0, self.cell / np.abs(direction[:, 1]), np.inf)
+        _, h, w = self.heights.shape
+        while True:
+            along_x = t_x <= t_z
+            t_enter = np.where(along_x, t_x, t_z)
+            active = alive & (t_enter < length)
+            if not active.any():
+                break
+            dr = np.where(along_x, 0, step_r)
+            dc = np.where(along_x, step_c, 0)
+            d = _DIR_LUT[dr + 1, dc + 1]
+            r2, c2 = r + dr, c + dc
+            on_grid = (r2 >= 0) & (r2 < h) & (c2 >= 0) & (c2 < w)
+            nl = self.nbr[np.maximum(d, 0), lay, r, c].astype(np.int64)
+            r2c, c2c, nlc = np.clip(r2, 0, h - 1), np.clip(c2, 0, w - 1), np.maximum(nl, 0)
+            ok = on_grid & (nl >= 0) & self.navigable[nlc, r2c, c2c]
+            stop = active & ~ok
+            fail[stop] = t_enter[stop]
+            alive &= ~stop
+            move = active & ok
+            r, c, lay = np.where(move, r2, r), np.where(move, c2, c), np.where(move, nl, lay)
+            t_x = np.where(move & along_x, t_x + dt_x, t_x)
+            t_z = np.where(move & ~along_x, t_z + dt_z, t_z)
+        return fail, r, c, lay
 
     def segments_traversable(self, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
         """(K, 3), (K, 3) -> (K,) bool: the agent can walk the straight ground-plane segment,
         staying on navigable surfaces and never climbing more than ``max_climb`` between
-        neighbouring samples (so stairs and ramps pass, walls and drops do not)."""
-        raise NotImplementedError
+        neighbouring samples (so stairs and ramps pass, walls and drops do not).
+
+        The start is placed on the surface nearest its y (within 0.5 m); the end must lie
+        within 0.5 m (vertically) of the surface the walk arrives on.
+        """
+        s, _ = self._points(starts)
+        e, _ = self._points(ends)
+        if s.shape != e.shape:
+            raise ValueError(f"starts {s.shape} and ends {e.shape} differ")
+        _, _, layer = self._locate(s, 0.5)
+        delta = e[:, [0, 2]] - s[:, [0, 2]]
+        length = np.hypot(delta[:, 0], delta[:, 1])
+        direction = delta / np.where(length > 0, length, 1.0)[:, None]
+        fail, r, c, lay = self._walk(s[:, [0, 2]], layer, direction, length)
+        end_h = self.heights[lay, r, c]
+        return np.isinf(fail) & (np.abs(e[:, 1] - end_h) <= 0.5)
 
     def first_collision_distance(
         self, origin: np.ndarray, headings: np.ndarray, step: float = 0.25, max_steps: int = 12
@@ -87,33 +533,162 @@ class NavigabilityModel:
         """DC-VLN open space: walk straight from ``origin`` along each heading (radians,
         clockwise from +z, see conventions) in ``step`` m moves with sliding off; return the
         horizontal distance at which the agent is stopped (first non-traversable point along
-        the line), or ``inf`` when all ``max_steps`` moves succeed. (R,) -> (R,) float64."""
-        raise NotImplementedError
+        the line), or ``inf`` when all ``max_steps`` moves succeed. (R,) -> (R,) float64.
 
-    def geodesic_distance(self, source: np.ndarray, targets: np.ndarray) -> np.ndarray:
-        """(3,), (K, 3) -> (K,) shortest walking distance in metres over navigable surfaces
-        (stairs included); ``inf`` where unreachable or off the navigable space."""
-        raise NotImplementedError
-
-    def shortest_path(self, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        """(P, 3) polyline of floor points from start to goal; empty (0, 3) if unreachable."""
-        raise NotImplementedError
-
-    def components(self, points: np.ndarray) -> np.ndarray:
-        """(K, 3) -> (K,) int connected-component id of the navigable surface under each point
-        (-1 where not navigable)."""
-        raise NotImplementedError
+        0 for every heading when the origin is not navigable.
+        """
+        o, _ = self._points(origin)
+        hd = np.asarray(headings, dtype=np.float64).reshape(-1)
+        _, _, layer = self._locate(o[:1], 0.5)
+        n = len(hd)
+        direction = np.stack([-np.sin(hd), np.cos(hd)], axis=-1)
+        start = np.repeat(o[:1, [0, 2]], n, axis=0)
+        fail, _, _, _ = self._walk(start, np.repeat(layer, n), direction, np.full(n, step * max_steps))
+        return fail.astype(np.float64)
 
     def try_step(
         self, position: np.ndarray, heading: float, distance: float, allow_sliding: bool
     ) -> tuple[np.ndarray, bool]:
         """Move the agent ``distance`` m along ``heading``; returns (new foot position, collided).
         Without sliding it stops at the first blocked point; with sliding it moves along the
-        blocking boundary (Habitat-like)."""
-        raise NotImplementedError
+        blocking boundary (Habitat-like).
+
+        Sliding: from the blocked point, the remaining motion is tried along its x and its z
+        component separately (each stopping at the boundary) and the longer of the two moves
+        is kept. A non-navigable start returns the position unchanged, collided.
+        """
+        p = np.asarray(position, dtype=np.float64).reshape(3)
+        r, c, layer = self._locate(p[None], 0.5)
+        if layer[0] < 0 or not self.navigable[layer[0], r[0], c[0]]:
+            return p.copy(), True
+        direction = np.array([[-math.sin(heading), math.cos(heading)]])
+        new_xz, lay, rr, cc, moved = self._move(p[None, [0, 2]], layer, direction, float(distance))
+        if moved >= distance - 1e-9:
+            return self._foot(new_xz, lay, rr, cc), False
+        if allow_sliding and distance > moved:
+            rest = direction[0] * (distance - moved)
+            best = (new_xz, lay, rr, cc)
+            best_len = 0.0
+            for axis in (0, 1):
+                if abs(rest[axis]) < 1e-9:
+                    continue
+                d = np.zeros((1, 2))
+                d[0, axis] = math.copysign(1.0, rest[axis])
+                cand = self._move(new_xz, lay, d, abs(rest[axis]))
+                if cand[4] > best_len:
+                    best, best_len = cand[:4], cand[4]
+            return self._foot(*best), True
+        return self._foot(new_xz, lay, rr, cc), True
+
+    def _move(
+        self, xz: np.ndarray, layer: np.ndarray, direction: np.ndarray, distance: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+        """One straight move of a single agent: (end (1, 2), layer, row, col, distance moved)."""
+        fail, r, c, lay = self._walk(xz, layer, direction, np.array([distance]))
+        moved = distance if np.isinf(fail[0]) else max(float(fail[0]) - 1e-4, 0.0)
+        return xz + direction * moved, lay, r, c, moved
+
+    def _foot(self, xz: np.ndarray, layer: np.ndarray, r: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """(3,) foot position at ground point ``xz`` (1, 2) on surface (layer, r, c)."""
+        return np.array([xz[0, 0], float(self.heights[layer[0], r[0], c[0]]), xz[0, 1]])
+
+    # ------------------------------------------------------------------ geodesics
+
+    def _nav_graph(self):
+        """CSR graph over navigable surfaces (node = flat (layer, row, col)), cached."""
+        if self._graph is None:
+            from scipy.sparse import coo_matrix
+
+            src, dst, dirs = _neighbour_edges(self.nbr, self.navigable, range(8))
+            flat_h = self.heights.ravel().astype(np.float64)
+            horiz = np.where(dirs < 4, self.cell, self.cell * math.sqrt(2.0))
+            weight = np.sqrt(horiz**2 + (flat_h[src] - flat_h[dst]) ** 2)
+            n = self.heights.size
+            self._graph = coo_matrix((weight, (src, dst)), shape=(n, n)).tocsr()
+        return self._graph
+
+    def _node_ids(self, points: np.ndarray) -> np.ndarray:
+        """(N, 3) -> flat node id of the navigable surface under each point (-1 none)."""
+        r, c, layer = self._locate(points, 0.5)
+        lc = np.maximum(layer, 0)
+        ok = (layer >= 0) & self.navigable[lc, r, c]
+        _, h, w = self.heights.shape
+        return np.where(ok, (lc * h + r) * w + c, -1)
+
+    def geodesic_distance(self, source: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        """(3,), (K, 3) -> (K,) shortest walking distance in metres over navigable surfaces
+        (stairs included); ``inf`` where unreachable or off the navigable space.
+
+        Graph distance between the cells' centres, at least the straight 3-D distance.
+        """
+        from scipy.sparse.csgraph import dijkstra
+
+        s, _ = self._points(source)
+        t, lead = self._points(targets)
+        src = self._node_ids(s[:1])[0]
+        tgt = self._node_ids(t)
+        out = np.full(len(t), np.inf)
+        if src < 0 or not (tgt >= 0).any():
+            return out.reshape(lead)
+        dist = dijkstra(self._nav_graph(), directed=True, indices=int(src))
+        ok = tgt >= 0
+        out[ok] = dist[tgt[ok]]
+        straight = np.linalg.norm(t - s[:1], axis=1)
+        return np.where(np.isfinite(out), np.maximum(out, straight), out).reshape(lead)
+
+    def shortest_path(self, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """(P, 3) polyline of floor points from start to goal; empty (0, 3) if unreachable.
+
+        Cell-centre Dijkstra path, shortened by greedy line-of-sight (string pulling); the
+        first and last points are the snapped start and goal.
+        """
+        from scipy.sparse.csgraph import dijkstra
+
+        s, _ = self._points(start)
+        g, _ = self._points(goal)
+        ids = self._node_ids(np.concatenate([s[:1], g[:1]]))
+        if (ids < 0).any():
+            return np.zeros((0, 3))
+        dist, pred = dijkstra(self._nav_graph(), directed=True, indices=int(ids[0]), return_predecessors=True)
+        if not np.isfinite(dist[ids[1]]):
+            return np.zeros((0, 3))
+        chain = [int(ids[1])]
+        while chain[-1] != ids[0]:
+            chain.append(int(pred[chain[-1]]))
+        nodes = np.array(chain[::-1])
+        _, h, w = self.heights.shape
+        layer, rem = np.divmod(nodes, h * w)
+        r, c = np.divmod(rem, w)
+        pts = self._centre(r, c, layer)
+        pts = np.concatenate([self.snap(s[:1]), pts[1:-1], self.snap(g[:1])])
+        return self._string_pull(pts)
+
+    def _string_pull(self, pts: np.ndarray, window: int = 128) -> np.ndarray:
+        """Greedy shortcutting of a polyline: from each kept point jump to the farthest of the
+        next ``window`` points reachable by a straight traversable segment."""
+        keep = [0]
+        i = 0
+        while i < len(pts) - 1:
+            cand = np.arange(i + 1, min(len(pts), i + 1 + window))
+            ok = self.segments_traversable(np.repeat(pts[i : i + 1], len(cand), axis=0), pts[cand])
+            j = int(cand[np.flatnonzero(ok)[-1]]) if ok.any() else i + 1
+            keep.append(j)
+            i = j
+        return pts[keep]
+
+    # ------------------------------------------------------------------ figures
 
     def topdown(self) -> dict:
         """Arrays for top-down figures: ``{"extent": [x0, x1, z0, z1], "navigable": (H, W) bool
         (any layer), "height": (H, W) float (highest navigable floor, NaN none), "walkable":
-        (H, W) bool (any walkable surface)}``."""
-        raise NotImplementedError
+        (H, W) bool (any walkable surface)}``. Row index = z, column index = x."""
+        _, h, w = self.heights.shape
+        x0, z0 = self.origin
+        nav_h = np.where(self.navigable, self.heights, -np.inf)
+        top = nav_h.max(axis=0)
+        return {
+            "extent": [x0, x0 + w * self.cell, z0, z0 + h * self.cell],
+            "navigable": self.navigable.any(axis=0),
+            "height": np.where(np.isfinite(top), top, np.nan).astype(np.float64),
+            "walkable": (~np.isnan(self.heights)).any(axis=0),
+        }

@@ -1,0 +1,198 @@
+"""Tests of the multi-level navigability height field on small MeshBuilder scenes."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from pipeline.io import InputError
+from pipeline.navigability import NavConfig, NavigabilityModel
+from pipeline.scenes.builder import MeshBuilder
+
+GREY = (160, 160, 160)
+CFG = NavConfig()  # radius 0.1, climb 0.2, height 1.5, cell 0.05
+
+
+def _room(b: MeshBuilder, size: float = 6.0, ceiling: float = 2.5) -> None:
+    """Floor slab (top y = 0), ceiling and four 0.2 m walls around the interior [0, size]^2."""
+    b.add_box((-0.2, -0.1, -0.2), (size + 0.2, 0.0, size + 0.2), "floor", GREY)
+    b.add_box((-0.2, ceiling, -0.2), (size + 0.2, ceiling + 0.1, size + 0.2), "ceiling", GREY)
+    b.add_box((-0.2, 0.0, -0.2), (0.0, ceiling, size + 0.2), "wall", GREY)
+    b.add_box((size, 0.0, -0.2), (size + 0.2, ceiling, size + 0.2), "wall", GREY)
+    b.add_box((0.0, 0.0, -0.2), (size, ceiling, 0.0), "wall", GREY)
+    b.add_box((0.0, 0.0, size), (size, ceiling, size + 0.2), "wall", GREY)
+
+
+@pytest.fixture(scope="module")
+def room() -> NavigabilityModel:
+    """6 x 6 m room with a 0.9 m box at (2..3, 2..3) and a table (4..5.2, 4..5) 0.75 m high."""
+    b = MeshBuilder()
+    _room(b)
+    b.add_box((2.0, 0.0, 2.0), (3.0, 0.9, 3.0), "box", GREY)
+    b.add_box((4.0, 0.72, 4.0), (5.2, 0.75, 5.0), "table", GREY)
+    for x, z in ((4.0, 4.0), (5.15, 4.0), (4.0, 4.95), (5.15, 4.95)):
+        b.add_box((x, 0.0, z), (x + 0.05, 0.72, z + 0.05), "table", GREY)
+    return NavigabilityModel.build(b.build(), CFG)
+
+
+@pytest.fixture(scope="module")
+def partition() -> NavigabilityModel:
+    """6 x 6 m room split by a wall at x in [3, 3.1] from z = 0 to z = 4 (gap 4..6)."""
+    b = MeshBuilder()
+    _room(b)
+    b.add_box((3.0, 0.0, 0.0), (3.1, 2.5, 4.0), "wall", GREY)
+    return NavigabilityModel.build(b.build(), CFG)
+
+
+def _two_levels(connector: str) -> NavigabilityModel:
+    """Lower floor x in [0, 5] and an upper platform x in [5, 8] (z in [0, 4]), joined by
+    ``connector``: "stairs" (10 x rise 0.17, run 0.28 up to 1.7 m), "step" (a single 0.35 m
+    step) or "ramp" (3 m long up to 0.6 m)."""
+    b = MeshBuilder()
+    b.add_box((0.0, -0.1, 0.0), (8.0, 0.0, 4.0), "floor", GREY)
+    top = {"stairs": 1.7, "step": 0.35, "ramp": 0.6}[connector]
+    b.add_box((5.0, 0.0, 0.0), (8.0, top, 4.0), "platform", GREY)
+    if connector == "stairs":
+        b.add_stairs((2.2, 0.0, 1.0), 0, 2.0, 0.17, 0.28, 10)
+    elif connector == "ramp":
+        b.add_ramp((2.0, 0.0, 1.0), 0, 2.0, 3.0, 0.6)
+    return NavigabilityModel.build(b.build(), CFG)
+
+
+def test_floor_and_wall_margin(room: NavigabilityModel) -> None:
+    pts = np.array([[3.0, 0.0, 0.5], [0.05, 0.0, 3.0], [0.3, 0.0, 3.0], [5.95, 0.0, 3.0], [5.7, 0.0, 3.0]])
+    assert room.is_navigable(pts).tolist() == [True, False, True, False, True]
+    assert np.allclose(room.snap(pts)[:, 1], 0.0, atol=1e-4)
+    assert room.is_navigable(pts.reshape(5, 1, 3)).shape == (5, 1)
+    # Clearance grows with the distance from the wall (radius already subtracted).
+    c = room.clearance(np.array([[0.3, 0.0, 1.0], [0.6, 0.0, 1.0], [0.05, 0.0, 1.0]]))
+    assert c[0] == pytest.approx(0.2, abs=0.06) and c[1] > c[0] and c[2] == 0.0
+
+
+def test_box_and_table(room: NavigabilityModel) -> None:
+    under = np.array([[2.5, 0.0, 2.5], [1.95, 0.0, 2.5], [1.8, 0.0, 2.5], [4.6, 0.0, 4.5], [4.6, 0.0, 3.85]])
+    assert room.is_navigable(under).tolist() == [False, False, True, False, True]
+    top = np.array([[4.6, 0.75, 4.5], [2.5, 0.9, 2.5]])
+    assert not room.is_navigable(top).any()  # small components dropped
+    assert np.allclose(room.snap(top)[:, 1], [0.75, 0.9], atol=1e-4)  # but still walkable
+    assert room.components(top).tolist() == [-1, -1]
+    assert len(np.unique(room.components(np.array([[1.0, 0.0, 1.0], [5.0, 0.0, 1.0]])))) == 1
+    td = room.topdown()
+    assert td["navigable"].shape == td["walkable"].shape == td["height"].shape
+    assert td["extent"][0] == pytest.approx(-0.2) and td["walkable"].sum() > td["navigable"].sum()
+
+
+def test_stairs_connect_levels() -> None:
+    nav = _two_levels("stairs")
+    low, high = np.array([1.0, 0.0, 2.0]), np.array([7.0, 1.7, 2.0])
+    assert nav.is_navigable(np.stack([low, high])).all()
+    g = nav.geodesic_distance(low, high[None])[0]
+    assert 6.2 < g < 7.5  # 6.24 m straight in 3-D; each riser adds its full climb
+    assert nav.segments_traversable(low[None], high[None]).tolist() == [True]
+    assert nav.components(np.stack([low, high])).tolist() == [0, 0]
+    path = nav.shortest_path(low, high)
+    assert np.allclose(path[0], low, atol=1e-3) and np.allclose(path[-1], high, atol=1e-3)
+    # Under the stairs' upper steps (no headroom) is not navigable, beside them is.
+    assert nav.is_navigable(np.array([[4.0, 0.0, 0.3], [4.0, 0.0, 0.9]])).tolist() == [True, False]
+
+
+def test_high_step_does_not_connect() -> None:
+    nav = _two_levels("step")
+    low, high = np.array([1.0, 0.0, 2.0]), np.array([7.0, 0.35, 2.0])
+    assert nav.is_navigable(np.stack([low, high])).all()
+    assert math.isinf(nav.geodesic_distance(low, high[None])[0])
+    assert nav.segments_traversable(low[None], high[None]).tolist() == [False]
+    assert nav.shortest_path(low, high).shape == (0, 3)
+    assert len(set(nav.components(np.stack([low, high])).tolist())) == 2
+
+
+def test_ramp_connects() -> None:
+    nav = _two_levels("ramp")
+    low, high = np.array([1.0, 0.0, 2.0]), np.array([7.0, 0.6, 2.0])
+    assert np.isfinite(nav.geodesic_distance(low, high[None])[0])
+    assert nav.segments_traversable(low[None], high[None]).tolist() == [True]
+    mid = nav.snap(np.array([3.5, 0.3, 2.0]))
+    assert mid[1] == pytest.approx(0.3, abs=0.02)
+
+
+def test_first_collision_distance(room: NavigabilityModel) -> None:
+    origin = np.array([1.5, 0.0, 4.0])  # walls at x = 0 and z = 6; the box is at z < 3
+    h = np.array([math.pi / 2, 0.0, 3 * math.pi / 2, math.pi])  # -x, +z, +x, -z
+    d = room.first_collision_distance(origin, h)
+    assert d[0] == pytest.approx(1.5 - CFG.agent_radius, abs=CFG.cell_size)
+    assert d[1] == pytest.approx(2.0 - CFG.agent_radius, abs=CFG.cell_size)
+    # +x: the table legs region starts at x = 4 (z = 4 is the table's edge row) -> blocked.
+    assert d[2] == pytest.approx(4.0 - 1.5 - CFG.agent_radius, abs=CFG.cell_size)
+    assert math.isinf(d[3])  # 3.9 m of open floor toward -z
+    assert (room.first_collision_distance(np.array([0.05, 0.0, 3.0]), h) == 0).all()
+    all_h = np.arange(120) * 2 * math.pi / 120
+    assert room.first_collision_distance(origin, all_h).shape == (120,)
+
+
+def test_try_step(room: NavigabilityModel) -> None:
+    start = np.array([0.3, 0.0, 1.0])
+    pos, hit = room.try_step(start, math.pi / 2, 0.25, allow_sliding=False)  # toward the -x wall
+    assert hit and pos[0] == pytest.approx(0.1, abs=CFG.cell_size) and pos[2] == pytest.approx(1.0)
+    pos, hit = room.try_step(start, 0.0, 0.25, allow_sliding=False)
+    assert not hit and np.allclose(pos, [0.3, 0.0, 1.25])
+    # 45 degrees into the wall: with sliding the agent keeps its z progress.
+    pos, hit = room.try_step(np.array([0.2, 0.0, 1.0]), math.pi / 4, 0.3, allow_sliding=True)
+    assert hit and pos[2] > 1.15 and room.is_navigable(pos)
+
+
+def test_geodesic_around_wall(partition: NavigabilityModel) -> None:
+    a, b = np.array([1.5, 0.0, 1.0]), np.array([4.5, 0.0, 1.0])
+    g = partition.geodesic_distance(a, np.stack([b, a, [3.05, 0.0, 1.0]]))
+    assert g[0] > 1.8 * 3.0 and np.isfinite(g[0]) and g[1] == 0.0 and math.isinf(g[2])
+    assert partition.segments_traversable(a[None], b[None]).tolist() == [False]
+    path = partition.shortest_path(a, b)
+    assert partition.is_navigable(path).all()
+    assert partition.segments_traversable(path[:-1], path[1:]).all()
+    length = np.linalg.norm(np.diff(path, axis=0), axis=1).sum()
+    assert 2 * math.hypot(1.5, 3.0) < length <= g[0] + 1e-6
+
+
+def test_save_load_round_trip(room: NavigabilityModel, tmp_path) -> None:
+    path = tmp_path / "nav.npz"
+    room.save(path)
+    back = NavigabilityModel.load(path)
+    assert back.config == room.config and back.origin == room.origin
+    assert np.array_equal(back.navigable, room.navigable)
+    pts = np.array([[0.3, 0.0, 3.0], [2.5, 0.0, 2.5], [4.6, 0.75, 4.5]])
+    assert np.array_equal(back.is_navigable(pts), room.is_navigable(pts))
+    assert np.allclose(back.snap(pts), room.snap(pts), equal_nan=True)
+
+
+def test_bad_input(tmp_path) -> None:
+    with pytest.raises(InputError, match="missing.npz"):
+        NavigabilityModel.load(tmp_path / "missing.npz")
+    bad = tmp_path / "corrupt.npz"
+    bad.write_bytes(b"not a zip file at all")
+    with pytest.raises(InputError, match="corrupt.npz"):
+        NavigabilityModel.load(bad)
+    partial = tmp_path / "partial.npz"
+    np.savez(partial, heights=np.zeros((1, 2, 2), np.float32))
+    with pytest.raises(InputError, match="missing arrays"):
+        NavigabilityModel.load(partial)
+    with pytest.raises(ValueError):
+        NavConfig(cell_size=0.0).validate()
+
+
+@pytest.mark.slow
+def test_hospital_two_levels(shared_data) -> None:
+    from pipeline.scenes.mesh import import_mesh_file
+
+    path = shared_data / "meshes" / "hospital_two_floors_collision.glb"
+    if not path.is_file():
+        pytest.skip(f"missing {path}")
+    mesh = import_mesh_file(path, up_axis="z")
+    t0 = time.perf_counter()
+    nav = NavigabilityModel.build(mesh, NavConfig(require_ceiling=True))
+    assert time.perf_counter() - t0 < 60.0
+    h = nav.heights[nav.navigable]
+    counts, edges = np.histogram(h, bins=np.arange(-3.5, 7.0, 0.5))
+    big = edges[:-1][counts > 0.1 * len(h)]  # levels holding > 10 % of the navigable area
+    assert len(big) >= 2 and 2.0 < big.max() - big.min() < 4.0
