@@ -1,0 +1,274 @@
+"""Polar obstacle maps (120 x 12, 1 = obstacle) from a node's 12 depth views.
+
+Paper method ("Obstacle Map Construction"): depth -> 3-D points in the agent frame -> polar
+cell (conventions.angle_index / distance_index on the horizontal range; points with range
+outside [0.25, 3.25) m are ignored) -> per-cell MAXIMUM height above the agent's floor -> radial
+elevation GRADIENT as if climbing outward from the foot -> obstacle where gradient > threshold.
+
+Agent frame: view k looks along relative heading ``k * 30 deg`` (clockwise); for a pixel
+(u, v) with z-depth z, ``a = (u + 0.5 - cx) / fx``, ``b = (v + 0.5 - cy) / fy``: relative angle
+``k * 30 deg + atan(a)``, horizontal range ``z * sqrt(1 + a^2)``, height above the foot
+``camera_height - b * z``. The angle (hence the row) of a pixel does not depend on depth and is
+precomputed once per intrinsics. Pixels with depth 0, NaN or inf are dropped; points higher
+than ``max_point_height`` (the agent height: ceilings and overhead shelves do not block) are
+dropped.
+
+Gradient: along each row, with cell centres ``x_d = 0.25 (d + 1.5)`` m and the foot at
+``x = 0, h = 0``, an observed cell's gradient is ``(h[d] - h_ref) / (x_d - x_p)`` where p is the
+previous observed cell of the row (or the foot). Mode ``consecutive`` uses ``h_ref = h[p]`` (the
+literal finite difference: a table top is steep only at its front edge); mode ``climb``
+(default) uses the height of the last cell that was *climbed* (observed and not steep, or the
+foot), so a raised surface the agent cannot step onto stays steep over its whole footprint.
+Both modes give the same first obstacle per row, hence the same linear reachability. The run
+(``run``) is one cell (0.25 m) by default, also across unobserved cells (the blind zone counts as
+flat floor); ``run="gap"`` divides by the real distance to the previous observed cell instead,
+which lets low furniture first seen behind the blind zone pass as a gentle slope.
+
+Defaults chosen by measurement (``benchmarks/bench_render.py`` calibration, 48 nodes in random
+rooms, agreement of :func:`linear_reachability_mask` with an analytic collision-ray open mask):
+climb / run=cell / threshold 0.75 / unobserved=free: 0.950 (stairs-heavy rooms 0.954); fixed
+height 0.946 (0.948); run=gap at best 0.920; unobserved=next 0.88, obstacle 0.59. Known limit:
+stairs starting inside the blind zone (< ~1.2 m) are first seen two risers up and are marked.
+Unobserved cells (no points: the ~1.25 m blind zone below the camera, occlusion shadows) do not
+take part in the gradient and get their state from ``config.unobserved``:
+
+* ``free``      -> 0 (default; chosen by measurement, see ``reports/benchmarks/render.json``);
+* ``obstacle``  -> 1;
+* ``next``      -> state of the next observed cell outward (0 if none);
+* ``previous``  -> state of the previous observed cell (0 before the first).
+
+An all-miss panorama therefore gives all-zero maps under ``free`` / ``next`` / ``previous`` and
+all-one maps under ``obstacle`` (both maps). The fixed-height baseline marks a cell when it has
+a point with height in ``[height_min, height_max]`` above the foot; unobserved cells follow the same rule.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+import numpy as np
+
+from pipeline.conventions import (
+    DISTANCE_BIN,
+    NUM_ANGLES,
+    NUM_DISTANCES,
+    NUM_VIEWS,
+    VIEW_STEP,
+    angle_index,
+)
+
+UnobservedRule = Literal["free", "obstacle", "next", "previous"]
+GradientMode = Literal["climb", "consecutive"]
+CELL_CENTRES = DISTANCE_BIN * (np.arange(NUM_DISTANCES) + 1.5)  # metres from the foot
+
+
+@dataclasses.dataclass(frozen=True)
+class ObstacleConfig:
+    """Obstacle-map settings (metres; gradient in metres of rise per metre of run)."""
+
+    gradient_threshold: float = 0.75  # rise/run; x 0.25 m cell = 0.19 m ~ max_climb; stairs 0.68
+    unobserved: UnobservedRule = "free"
+    gradient: GradientMode = "climb"
+    run: Literal["gap", "cell"] = "cell"  # climb mode: run across unobserved cells (see climb_gradient)
+    max_point_height: float = 1.5  # agent height: points above it never block
+    height_min: float = 0.25  # fixed-height baseline band, above the foot
+    height_max: float = 1.5
+    pixel_stride: int = 1  # use every n-th pixel row/column of each depth view
+
+    def validate(self) -> None:
+        if self.gradient_threshold <= 0:
+            raise ValueError(f"gradient_threshold must be > 0, got {self.gradient_threshold}")
+        if not self.height_min < self.height_max:
+            raise ValueError(f"need height_min < height_max, got {self.height_min}, {self.height_max}")
+        if self.pixel_stride < 1:
+            raise ValueError(f"pixel_stride must be >= 1, got {self.pixel_stride}")
+        if self.gradient not in ("climb", "consecutive"):
+            raise ValueError(f"gradient must be climb|consecutive, got {self.gradient!r}")
+        if self.unobserved not in ("free", "obstacle", "next", "previous"):
+            raise ValueError(f"unobserved must be free|obstacle|next|previous, got {self.unobserved!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class PixelGeometry:
+    """Depth-independent per-pixel terms for the 12 views, flattened (12 * H' * W',)."""
+
+    row: np.ndarray  # int64 polar row of each pixel
+    range_scale: np.ndarray  # float32 horizontal range per metre of z-depth, sqrt(1 + a^2)
+    down: np.ndarray  # float32 drop below the camera per metre of z-depth, b
+    stride: int
+
+
+_GEOMETRY_CACHE: dict[tuple, PixelGeometry] = {}
+
+
+def pixel_geometry(intrinsics: np.ndarray, height: int, width: int, stride: int = 1) -> PixelGeometry:
+    """Cached :class:`PixelGeometry` for depth views of ``height x width`` pixels."""
+    k = np.asarray(intrinsics, np.float64)
+    key = (tuple(np.round(k.ravel(), 9)), int(height), int(width), int(stride))
+    geo = _GEOMETRY_CACHE.get(key)
+    if geo is None:
+        u = np.arange(0, width, stride) + 0.5
+        v = np.arange(0, height, stride) + 0.5
+        a = np.broadcast_to(((u - k[0, 2]) / k[0, 0])[None, :], (len(v), len(u)))
+        b = np.broadcast_to(((v - k[1, 2]) / k[1, 1])[:, None], (len(v), len(u)))
+        rel = VIEW_STEP * np.arange(NUM_VIEWS)[:, None, None] + np.arctan(a)[None]
+        geo = PixelGeometry(
+            row=angle_index(rel).ravel(),
+            range_scale=np.broadcast_to(np.sqrt(1.0 + a * a), rel.shape).astype(np.float32).ravel(),
+            down=np.broadcast_to(b, rel.shape).astype(np.float32).ravel(),
+            stride=int(stride),
+        )
+        _GEOMETRY_CACHE[key] = geo
+    return geo
+
+
+def agent_frame_points(
+    depth_views: np.ndarray, intrinsics: np.ndarray, camera_height: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Valid points of a panorama as (relative angle rad clockwise, horizontal range m, height m
+    above the foot), each (P,). Depth 0/NaN/inf pixels are dropped. For inspection and tests."""
+    d = np.asarray(depth_views, np.float32)
+    k = np.asarray(intrinsics, np.float64)
+    _, h, w = d.shape
+    u = np.arange(w) + 0.5
+    v = np.arange(h) + 0.5
+    a = np.broadcast_to(((u - k[0, 2]) / k[0, 0])[None, None, :], d.shape)
+    b = np.broadcast_to(((v - k[1, 2]) / k[1, 1])[None, :, None], d.shape)
+    rel = VIEW_STEP * np.arange(NUM_VIEWS)[:, None, None] + np.arctan(a)
+    ok = np.isfinite(d) & (d > 0)
+    z = d[ok]
+    return np.mod(rel[ok], 2 * np.pi), z * np.sqrt(1.0 + a[ok] ** 2), camera_height - b[ok] * z
+
+
+def cell_max_heights(
+    depth_views: np.ndarray,
+    intrinsics: np.ndarray,
+    camera_height: float,
+    config: ObstacleConfig = ObstacleConfig(),
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-cell maximum point height (120, 12) float32 metres above the foot (NaN = unobserved)
+    and the fixed-height baseline hit mask (120, 12) bool (a point in [height_min, height_max])."""
+    d = np.asarray(depth_views, np.float32)
+    if d.ndim != 3 or d.shape[0] != NUM_VIEWS:
+        raise ValueError(f"depth_views must be (12, H, W), got {d.shape}")
+    s = config.pixel_stride
+    geo = pixel_geometry(intrinsics, d.shape[1], d.shape[2], s)
+    z = (d[:, ::s, ::s] if s > 1 else d).ravel()
+    with np.errstate(invalid="ignore"):
+        rng = z * geo.range_scale
+        col = np.floor(rng / np.float32(DISTANCE_BIN)).astype(np.int64) - 1  # NaN -> garbage, masked below
+        height = np.float32(camera_height) - geo.down * z
+        ok = (z > 0) & np.isfinite(z) & (col >= 0) & (col < NUM_DISTANCES) & (height <= config.max_point_height)
+    cell = geo.row[ok] * NUM_DISTANCES + col[ok]
+    hgt = height[ok]
+    best = np.full(NUM_ANGLES * NUM_DISTANCES, -np.inf, np.float32)
+    np.maximum.at(best, cell, hgt)
+    band = (hgt >= config.height_min) & (hgt <= config.height_max)
+    fixed = np.zeros(NUM_ANGLES * NUM_DISTANCES, bool)
+    fixed[cell[band]] = True
+    best[~np.isfinite(best)] = np.nan
+    return best.reshape(NUM_ANGLES, NUM_DISTANCES), fixed.reshape(NUM_ANGLES, NUM_DISTANCES)
+
+
+def radial_gradient(heights: np.ndarray) -> np.ndarray:
+    """(120, 12) rise per metre between each observed cell and the previous observed cell of its
+    row (or the foot at 0 m, height 0); NaN where the cell is unobserved."""
+    h = np.asarray(heights, np.float64)
+    observed = np.isfinite(h)
+    idx = np.where(observed, np.arange(NUM_DISTANCES)[None, :], -1)
+    last = np.maximum.accumulate(idx, axis=1)  # last observed index at or before d
+    prev = np.concatenate([np.full((h.shape[0], 1), -1), last[:, :-1]], axis=1)
+    prev_h = np.where(prev >= 0, np.take_along_axis(np.nan_to_num(h), np.maximum(prev, 0), axis=1), 0.0)
+    prev_x = np.where(prev >= 0, CELL_CENTRES[np.maximum(prev, 0)], 0.0)
+    grad = (h - prev_h) / (CELL_CENTRES[None, :] - prev_x)
+    return np.where(observed, grad, np.nan)
+
+
+def fill_unobserved(state: np.ndarray, observed: np.ndarray, rule: UnobservedRule) -> np.ndarray:
+    """uint8 (120, 12) map: observed cells keep ``state``; unobserved ones follow ``rule``."""
+    st = np.asarray(state, bool) & observed
+    if rule == "free":
+        out = st
+    elif rule == "obstacle":
+        out = st | ~observed
+    elif rule in ("next", "previous"):
+        cols = np.arange(NUM_DISTANCES)[None, :]
+        if rule == "previous":
+            src = np.maximum.accumulate(np.where(observed, cols, -1), axis=1)
+        else:
+            rev = np.where(observed, cols, NUM_DISTANCES)[:, ::-1]
+            src = np.minimum.accumulate(rev, axis=1)[:, ::-1]
+        valid = (src >= 0) & (src < NUM_DISTANCES)
+        taken = np.take_along_axis(st, np.clip(src, 0, NUM_DISTANCES - 1), axis=1)
+        out = np.where(observed, st, valid & taken)
+    else:
+        raise ValueError(f"unknown unobserved rule {rule!r}")
+    return out.astype(np.uint8)
+
+
+def climb_gradient(heights: np.ndarray, threshold: float, run: str = "gap") -> tuple[np.ndarray, np.ndarray]:
+    """Climbing variant of :func:`radial_gradient`: the rise is measured from the height of the
+    last *traversable* observed cell (or the foot), the run from the previous observed cell.
+
+    Returns (gradient (120, 12) float64, NaN where unobserved; steep (120, 12) bool). A cell
+    whose gradient exceeds ``threshold`` is not climbed onto, so the reference height stays
+    behind it and a whole raised surface (table top, bed) is steep, not only its front edge.
+    ``run="cell"`` divides by one cell (0.25 m) even across unobserved cells (they count as
+    flat floor at the reference height); ``run="gap"`` divides by the distance from the
+    previous observed cell (or the foot).
+    """
+    h = np.asarray(heights, np.float64)
+    rows = h.shape[0]
+    ref_h = np.zeros(rows)
+    prev_x = np.zeros(rows)
+    grad = np.full(h.shape, np.nan)
+    steep = np.zeros(h.shape, bool)
+    for d in range(NUM_DISTANCES):
+        obs = np.isfinite(h[:, d])
+        dx = DISTANCE_BIN if run == "cell" else CELL_CENTRES[d] - prev_x
+        g = (np.nan_to_num(h[:, d]) - ref_h) / dx
+        s = obs & (g > threshold)
+        grad[obs, d] = g[obs]
+        steep[:, d] = s
+        climb = obs & ~s
+        ref_h = np.where(climb, h[:, d], ref_h)
+        prev_x = np.where(obs, CELL_CENTRES[d], prev_x)
+    return grad, steep
+
+
+def gradient_map(heights: np.ndarray, config: ObstacleConfig = ObstacleConfig()) -> np.ndarray:
+    """uint8 (120, 12): 1 where the radial gradient (``config.gradient``) exceeds the threshold."""
+    observed = np.isfinite(heights)
+    if config.gradient == "climb":
+        _, steep = climb_gradient(heights, config.gradient_threshold, config.run)
+    else:
+        with np.errstate(invalid="ignore"):
+            steep = radial_gradient(heights) > config.gradient_threshold
+    return fill_unobserved(steep, observed, config.unobserved)
+
+
+def obstacle_maps(
+    depth_views: np.ndarray,
+    intrinsics: np.ndarray,
+    camera_height: float,
+    config: ObstacleConfig = ObstacleConfig(),
+) -> tuple[np.ndarray, np.ndarray]:
+    """(gradient_map, height_map), each uint8 (120, 12), 1 = obstacle, from (12, H, W) z-depth
+    metres of views at relative headings k * 30 deg. See the module docstring for the rules."""
+    heights, fixed = cell_max_heights(depth_views, intrinsics, camera_height, config)
+    observed = np.isfinite(heights)
+    return gradient_map(heights, config), fill_unobserved(fixed, observed, config.unobserved)
+
+
+def linear_reachability_mask(obstacle_map: np.ndarray, include_first: bool = False) -> np.ndarray:
+    """bool (120, 12): cells before the first obstacle of each row (the linearly reachable ones).
+
+    With ``include_first`` the first obstacle cell itself is kept too (its lower edge, where a
+    cell is decoded, lies before the obstacle).
+    """
+    obs = np.asarray(obstacle_map).astype(bool)
+    blocked = np.cumsum(obs, axis=1) > 0
+    if include_first:
+        blocked = np.concatenate([np.zeros((obs.shape[0], 1), bool), blocked[:, :-1]], axis=1)
+    return ~blocked

@@ -1,0 +1,88 @@
+"""Obstacle maps on synthetic scenes: gradient vs fixed-height, degenerate depth, reachability."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.conventions import pinhole_intrinsics
+from pipeline.obstacle_map import ObstacleConfig, agent_frame_points, cell_max_heights, linear_reachability_mask, obstacle_maps
+from pipeline.render import PanoramaRenderer, RenderConfig
+from pipeline.scenes.builder import MeshBuilder
+from tests.test_render import small_embodiment
+
+RAMP, TABLE, WALL, STAIRS = 0, 30, 60, 90  # rows: +z, -x, -z, +x from a node at the origin, heading 0
+
+
+def mixed_scene():
+    b = MeshBuilder()
+    b.add_box((-6, -0.1, -6), (6, 0, 6), "floor", (180, 180, 180))
+    b.add_ramp((-0.6, 0, 0.8), 1, 1.2, 3.0, 0.4)  # +z: 0.4 m over 3 m
+    b.add_box((-2.3, 0.72, -0.4), (-1.5, 0.75, 0.4), "table", (120, 80, 40))  # -x: top at 0.75 m
+    for x in (-2.28, -1.54):
+        for z in (-0.38, 0.34):
+            b.add_box((x, 0, z), (x + 0.04, 0.72, z + 0.04), "table", (120, 80, 40))
+    b.add_stairs((1.3, 0, -0.6), 0, 1.2, 0.17, 0.28, 8)  # +x: rise 0.17, run 0.28
+    b.add_box((-0.5, 0, -1.8), (0.5, 0.01, -0.5), "rug", (200, 50, 50))  # -z: 1 cm rug
+    b.add_box((-1, 0, -2.2), (1, 2.5, -2.0), "wall", (230, 230, 230))  # -z: wall at 2.0 m
+    return b.build()
+
+
+@pytest.fixture(scope="module")
+def maps():
+    e = small_embodiment(size=96)
+    r = PanoramaRenderer(mixed_scene(), e, RenderConfig(rgb=False, nthreads=1))
+    depth = r.render_depth(np.zeros(3), 0.0)
+    return obstacle_maps(depth, r.intrinsics, e.camera_height, ObstacleConfig())
+
+
+def near(row: int) -> slice:
+    return slice(row - 2, row + 3)
+
+
+def test_gradient_map_marks_wall_and_table_only(maps) -> None:
+    grad, _ = maps
+    assert grad.shape == (120, 12) and grad.dtype == np.uint8
+    assert grad[near(WALL), 7].all() and not grad[near(WALL), :7].any()  # wall at 2.0 m, rug before it
+    assert grad[near(TABLE), 5].all()  # table front edge at 1.5 m
+    assert grad[TABLE, 5:9].all()  # whole table top (climb mode)
+    assert not grad[near(RAMP)].any()
+    assert not grad[near(STAIRS)].any()
+
+
+def test_fixed_height_map_marks_stairs(maps) -> None:
+    _, height = maps
+    assert height[near(STAIRS), 5:].any(axis=1).all()  # upper steps above 0.25 m
+    assert height[near(WALL), 7].all() and height[TABLE, 5:9].all()
+    assert not height[near(WALL), :7].any()  # rug (1 cm) is not an obstacle
+
+
+def test_reachability_mask() -> None:
+    m = np.zeros((120, 12), np.uint8)
+    m[0, 4] = m[0, 8] = 1
+    reach = linear_reachability_mask(m)
+    assert reach[0].tolist() == [True] * 4 + [False] * 8 and reach[1].all()
+    assert linear_reachability_mask(m, include_first=True)[0].tolist() == [True] * 5 + [False] * 7
+
+
+def test_degenerate_depth() -> None:
+    k = pinhole_intrinsics(8, 8, 90.0)
+    for d in (np.zeros((12, 8, 8)), np.full((12, 8, 8), np.nan), np.full((12, 8, 8), np.inf)):
+        g, h = obstacle_maps(d, k, 1.25)
+        assert g.shape == h.shape == (120, 12) and not g.any() and not h.any()
+        assert obstacle_maps(d, k, 1.25, ObstacleConfig(unobserved="obstacle"))[0].all()
+    mixed = np.full((12, 8, 8), 2.0, np.float32)
+    mixed[:, :4] = np.nan
+    mixed[:, 4:6] = -np.inf
+    heights, _ = cell_max_heights(mixed, k, 1.25)
+    assert np.isfinite(heights).any()
+    with pytest.raises(ValueError):
+        obstacle_maps(np.zeros((6, 8, 8)), k, 1.25)
+
+
+def test_points_agree_with_cells() -> None:
+    k = pinhole_intrinsics(16, 16, 90.0)
+    d = np.random.default_rng(1).uniform(0.3, 3.0, (12, 16, 16)).astype(np.float32)
+    ang, rng_m, hgt = agent_frame_points(d, k, 1.25)
+    heights, _ = cell_max_heights(d, k, 1.25, ObstacleConfig(max_point_height=10.0))
+    assert np.nanmax(heights) == pytest.approx(hgt[(rng_m >= 0.25) & (rng_m < 3.25)].max(), abs=1e-5)
