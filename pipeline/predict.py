@@ -1,0 +1,222 @@
+"""Waypoint inference from an EXPORTED predictor (.onnx via onnxruntime or .pt2 via torch.export).
+
+No Lightning and no checkpoint: only the artifacts written by :mod:`pipeline.export`.
+
+Conventions (:mod:`pipeline.conventions`):
+
+* Obstacle map: ``(120, 12)`` or ``(B, 120, 12)``, nonzero = obstacle. Row ``i`` is the direction
+  ``i * 3 deg`` **clockwise** from the agent's heading (row 0 straight ahead); column ``d`` is the
+  distance bin ``[0.25 (d+1), 0.25 (d+2))`` m.
+* Depth panorama: ``(12, H, W)`` z-depth in metres, view ``k`` at ``k * 30 deg`` clockwise from the
+  heading, pinhole with square pixels and horizontal FOV ``hfov`` degrees; the gradient obstacle
+  map is built by :func:`pipeline.obstacle_map.obstacle_maps`.
+* Decoding (:func:`pipeline.model.decoding.decode`): every cell at or beyond the first obstacle of
+  its row is masked (linear reachability), softmax over the 1440 cells, greedy NMS top-K.
+* A waypoint is ``{row, col, angle_rad, distance_m, x, z, score}``: ``angle_rad = row * 3 deg``
+  clockwise from the heading, ``distance_m = 0.25 (col + 1)`` (the bin's lower edge, as
+  DC-VLN), ``(x, z)`` world ground-plane position from ``conventions.cell_to_world`` (heading 0
+  looks along +z, forward = ``(-sin h, cos h)``; ``position=None`` puts the agent at the origin),
+  ``score`` the softmax probability of the cell.
+
+CLI::
+
+    python -m pipeline.predict --model models/export/predictor.onnx --obstacle-map map.npy
+    python -m pipeline.predict --model models/export/predictor.pt2 --depth pano.npz \
+        --camera-height 1.25 --hfov 90 [--heading 0.0] [--position X Y Z]
+
+``pano.npz`` holds ``depth`` (12, H, W) metres and optionally ``camera_height`` and ``hfov``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from pipeline import conventions as cv
+from pipeline.io import InputError
+
+Waypoint = dict[str, float | int]
+
+
+def _load_onnx(path: Path) -> Any:
+    import onnxruntime as ort  # noqa: PLC0415
+
+    try:
+        return ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime raises its own Fail / InvalidProtobuf types
+        raise InputError(f"model file {path} is not a loadable ONNX model: {exc}") from exc
+
+
+def _load_pt2(path: Path) -> Any:
+    import torch  # noqa: PLC0415
+
+    try:
+        return torch.export.load(str(path)).module()
+    except Exception as exc:
+        raise InputError(f"model file {path} is not a loadable torch.export program: {exc}") from exc
+
+
+def as_maps(obstacle_map: Any) -> tuple[np.ndarray, bool]:
+    """Obstacle map(s) as float32 ``(B, 120, 12)`` of 0/1 and whether a single map was given."""
+    m = np.asarray(obstacle_map)
+    single = m.ndim == 2
+    m = m[None] if single else m
+    if m.ndim != 3 or m.shape[1:] != (cv.NUM_ANGLES, cv.NUM_DISTANCES):
+        raise InputError(f"obstacle map must be (120, 12) or (B, 120, 12), got shape {np.shape(obstacle_map)}")
+    if not np.isfinite(m.astype(np.float64)).all():
+        raise InputError("obstacle map contains NaN or inf")
+    return (m != 0).astype(np.float32), single
+
+
+def _per_batch(value: Any, b: int, vector: bool) -> list[Any]:
+    """Broadcast a scalar heading (``vector=False``) or one position vector to ``b`` maps."""
+    if value is None:
+        return [None] * b
+    arr = np.asarray(value, dtype=np.float64)
+    if vector and arr.ndim == 1:
+        return [arr] * b
+    flat = arr if vector else arr.reshape(-1)
+    if flat.shape[0] not in ((1, b) if not vector else (b,)):
+        raise InputError(f"per-map value of shape {arr.shape} does not match batch size {b}")
+    return [float(v) for v in np.broadcast_to(flat, (b,))] if not vector else list(flat)
+
+
+def waypoint_dicts(rows: Sequence[int], cols: Sequence[int], scores: Sequence[float],
+                   heading: float, position: Any = None) -> list[Waypoint]:
+    """Waypoint dicts (see module docstring) for decoded cells of one map."""
+    pos = np.zeros(2) if position is None else np.asarray(position, np.float64).reshape(-1)
+    src = pos[[0, 2]] if pos.size == 3 else pos[:2]
+    r = np.asarray(rows, np.int64)
+    c = np.asarray(cols, np.int64)
+    xz = cv.cell_to_world(src, heading, r, c).reshape(-1, 2)
+    return [
+        {"row": int(r[i]), "col": int(c[i]), "angle_rad": float(cv.row_angle(r[i])),
+         "distance_m": float(cv.column_distance(c[i])), "x": float(xz[i, 0]), "z": float(xz[i, 1]),
+         "score": float(scores[i])}
+        for i in range(len(r))
+    ]
+
+
+class WaypointPredictor:
+    """Exported obstacle-map waypoint predictor plus masking and NMS decoding."""
+
+    def __init__(self, path: str | os.PathLike[str], decode_config: Any = None, obstacle_config: Any = None) -> None:
+        from pipeline.model.decoding import DecodeConfig  # noqa: PLC0415
+
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise InputError(f"model file not found: {self.path}")
+        suffix = self.path.suffix.lower()
+        if suffix == ".onnx":
+            self.backend = "onnx"
+            self._session = _load_onnx(self.path)
+            self._input = self._session.get_inputs()[0].name
+        elif suffix == ".pt2":
+            self.backend = "pt2"
+            self._module = _load_pt2(self.path)
+        else:
+            raise InputError(f"model file {self.path}: expected a .onnx or .pt2 file")
+        self.decode_config = decode_config if decode_config is not None else DecodeConfig()
+        self.obstacle_config = obstacle_config
+
+    def logits(self, obstacle_maps: Any) -> np.ndarray:
+        """Raw logits ``(B, 120, 12)`` for obstacle maps ``(B, 120, 12)`` (or one ``(120, 12)``)."""
+        maps, _ = as_maps(obstacle_maps)
+        if self.backend == "onnx":
+            return np.asarray(self._session.run(None, {self._input: maps})[0], np.float32)
+        import torch  # noqa: PLC0415
+
+        with torch.no_grad():
+            return self._module(torch.from_numpy(maps)).numpy().astype(np.float32)
+
+    def from_obstacle_map(
+        self, obstacle_map: Any, heading: Any = 0.0, position: Any = None
+    ) -> list[Waypoint] | list[list[Waypoint]]:
+        """Waypoints of one map (list) or of a batch (list of lists); heading/position per map or shared."""
+        from pipeline.model.decoding import decode  # noqa: PLC0415
+
+        maps, single = as_maps(obstacle_map)
+        wp = decode(self.logits(maps), maps, self.decode_config)
+        headings = _per_batch(heading, len(maps), False)
+        positions = _per_batch(position, len(maps), True)
+        out = []
+        for b in range(len(maps)):
+            v = wp.valid[b]
+            out.append(waypoint_dicts(wp.rows[b, v], wp.cols[b, v], wp.scores[b, v], headings[b], positions[b]))
+        return out[0] if single else out
+
+    def obstacle_map_from_depth(self, depth: Any, camera_height: float, hfov: float) -> np.ndarray:
+        """Gradient obstacle map ``(120, 12)`` uint8 of a ``(12, H, W)`` z-depth panorama (metres)."""
+        from pipeline.obstacle_map import ObstacleConfig, obstacle_maps  # noqa: PLC0415
+
+        d = np.asarray(depth, np.float32)
+        if d.ndim != 3 or d.shape[0] != cv.NUM_VIEWS:
+            raise InputError(f"depth panorama must be (12, H, W) metres, got shape {d.shape}")
+        intr = cv.pinhole_intrinsics(d.shape[2], d.shape[1], float(hfov))
+        config = self.obstacle_config if self.obstacle_config is not None else ObstacleConfig()
+        gradient, _height = obstacle_maps(d, intr, float(camera_height), config)
+        return gradient
+
+    def from_depth_panorama(
+        self, depth: Any, camera_height: float, hfov: float, heading: float = 0.0, position: Any = None
+    ) -> list[Waypoint]:
+        """Waypoints from a 12-view depth panorama via the gradient obstacle map."""
+        return self.from_obstacle_map(self.obstacle_map_from_depth(depth, camera_height, hfov), heading, position)  # type: ignore[return-value]
+
+
+def _load_array(path: str, what: str) -> Any:
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{what} not found: {p}")
+    try:
+        return np.load(p, allow_pickle=False)
+    except (ValueError, OSError, EOFError) as exc:
+        raise InputError(f"{what} {p} is not a readable .npy/.npz file: {exc}") from exc
+
+
+def _setting(cli: float | None, data: Any, key: str, default: float) -> float:
+    """A CLI value, else the .npz entry ``key``, else ``default``."""
+    if cli is not None:
+        return float(cli)
+    return float(data[key]) if key in data.files else default
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI: print the waypoints as JSON."""
+    ap = argparse.ArgumentParser(description="Predict waypoints with an exported predictor (.onnx / .pt2).")
+    ap.add_argument("--model", required=True, help="models/export/predictor.onnx or .pt2")
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--obstacle-map", help=".npy obstacle map (120, 12) or (B, 120, 12), 1 = obstacle")
+    src.add_argument("--depth", help=".npz with 'depth' (12, H, W) metres [, camera_height, hfov]")
+    ap.add_argument("--camera-height", type=float, default=None, help="metres (default: from the .npz, else 1.25)")
+    ap.add_argument("--hfov", type=float, default=None, help="degrees (default: from the .npz, else 90)")
+    ap.add_argument("--heading", type=float, default=0.0, help="agent heading, radians clockwise from +z")
+    ap.add_argument("--position", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"))
+    args = ap.parse_args(argv)
+    try:
+        predictor = WaypointPredictor(args.model)
+        if args.obstacle_map:
+            result: Any = predictor.from_obstacle_map(_load_array(args.obstacle_map, "obstacle map"),
+                                                      args.heading, args.position)
+        else:
+            data = _load_array(args.depth, "depth panorama")
+            if not hasattr(data, "files") or "depth" not in data.files:
+                raise InputError(f"depth panorama {args.depth}: expected an .npz with a 'depth' array")
+            cam = _setting(args.camera_height, data, "camera_height", 1.25)
+            hfov = _setting(args.hfov, data, "hfov", 90.0)
+            result = predictor.from_depth_panorama(data["depth"], cam, hfov, args.heading, args.position)
+    except InputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps({"model": str(args.model), "waypoints": result}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
