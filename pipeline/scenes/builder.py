@@ -180,3 +180,37 @@ class MeshBuilder:
             list(self.categories),
             list(self.rooms),
         )
+
+    def add_wedge(
+        self,
+        lo_xz: tuple[float, float],
+        hi_xz: tuple[float, float],
+        y0: float,
+        rise: float,
+        up: int,
+        category: str = "ramp",
+        color: tuple[int, int, int] = (140, 140, 150),
+        room: int = -1,
+    ) -> None:
+        """Solid wedge over the footprint ``[x0,x1] x [z0,z1]`` whose top rises linearly from
+        ``y0`` to ``y0 + rise`` in direction ``up``: 0 = +x, 1 = +z, 2 = -x, 3 = -z."""
+        (x0, z0), (x1, z1) = lo_xz, hi_xz
+        if x1 <= x0 or z1 <= z0 or rise <= 0:
+            return
+        if up in (0, 2):
+            start, length = ((x0, y0, z0), x1 - x0)
+            self.add_ramp(start, 0, z1 - z0, length, rise, category, color, room)
+            if up == 2:  # mirror the last wedge about the footprint centre line x = (x0+x1)/2
+                self._mirror_last(axis=0, about=(x0 + x1) / 2)
+        else:
+            self.add_ramp((x0, y0, z0), 1, x1 - x0, z1 - z0, rise, category, color, room)
+            if up == 3:
+                self._mirror_last(axis=2, about=(z0 + z1) / 2)
+
+    def _mirror_last(self, axis: int, about: float) -> None:
+        """Reflect the most recently added part across the plane ``coord[axis] = about``,
+        reversing its winding so normals still point outwards."""
+        v = self._vertices[-1].copy()
+        v[:, axis] = 2 * about - v[:, axis]
+        self._vertices[-1] = v
+        self._faces[-1] = self._faces[-1][:, ::-1].copy()
