@@ -1,0 +1,785 @@
+"""DC-VLN-style connectivity graphs: format, importers, statistics and generation.
+
+File format (``data/graphs/<split>.json``, DC-VLN's adapted MP3D graphs)::
+
+    {scene_id: {"nodes": {node_id: [x, y, z]}, "edges": {edge_id: {"nodes": [a, b]}}}}
+
+World frame y-up, metres; a node is the agent's **foot** position on the floor. Edges are
+undirected. Extra edge fields (DC-VLN's ``start_coor`` / ``end_coor``) are ignored on reading.
+
+Edge lengths in statistics are horizontal (x, z) lengths: they reproduce the numbers quoted
+for DC-VLN's graphs (median 1.70 m, p95 3.77 m; the 3-D lengths give 1.71 / 3.78), and node
+degree means are over nodes with at least one edge (DC-VLN only samples those; 3.31).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from pathlib import Path
+from typing import Any, Mapping, Protocol
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from pipeline.io import InputError, read_json, write_json
+from pipeline.scenes.mesh import up_axis_rotation
+
+# --------------------------------------------------------------------------------------------
+# Graph container
+# --------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class Graph:
+    """Undirected graph of foot positions: ``nodes`` id -> (3,) world y-up metres."""
+
+    nodes: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    edges: list[tuple[str, str]] = dataclasses.field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.nodes = {str(k): np.asarray(v, dtype=np.float64).reshape(3) for k, v in self.nodes.items()}
+        self.edges = [(str(a), str(b)) for a, b in self.edges]
+
+    @property
+    def num_nodes(self) -> int:
+        return len(self.nodes)
+
+    @property
+    def num_edges(self) -> int:
+        return len(self.edges)
+
+    def node_ids(self) -> list[str]:
+        return list(self.nodes)
+
+    def positions(self) -> np.ndarray:
+        """(N, 3) positions in :meth:`node_ids` order."""
+        if not self.nodes:
+            return np.zeros((0, 3))
+        return np.stack(list(self.nodes.values()))
+
+    def edge_index(self) -> np.ndarray:
+        """(E, 2) int indices into :meth:`node_ids` order."""
+        index = {k: i for i, k in enumerate(self.nodes)}
+        if not self.edges:
+            return np.zeros((0, 2), dtype=np.int64)
+        return np.array([[index[a], index[b]] for a, b in self.edges], dtype=np.int64)
+
+    def degrees(self) -> dict[str, int]:
+        deg = {k: 0 for k in self.nodes}
+        for a, b in self.edges:
+            deg[a] += 1
+            deg[b] += 1
+        return deg
+
+    def adjacency(self) -> dict[str, list[str]]:
+        """Neighbour lists (both directions) in edge order."""
+        adj: dict[str, list[str]] = {k: [] for k in self.nodes}
+        for a, b in self.edges:
+            adj[a].append(b)
+            adj[b].append(a)
+        return adj
+
+    def edge_lengths(self, horizontal: bool = True) -> np.ndarray:
+        """(E,) edge lengths in metres, horizontal (x, z) by default, else 3-D."""
+        if not self.edges:
+            return np.zeros(0)
+        pos, e = self.positions(), self.edge_index()
+        d = pos[e[:, 1]] - pos[e[:, 0]]
+        return np.hypot(d[:, 0], d[:, 2]) if horizontal else np.linalg.norm(d, axis=1)
+
+    def connected_components(self) -> list[list[str]]:
+        """Node-id lists of the connected components (isolated nodes included), largest first."""
+        labels = _union_find_labels(len(self.nodes), self.edge_index())
+        ids = self.node_ids()
+        groups: dict[int, list[str]] = {}
+        for i, lab in enumerate(labels):
+            groups.setdefault(int(lab), []).append(ids[i])
+        return sorted(groups.values(), key=lambda g: (-len(g), g[0]))
+
+    def check(self) -> None:
+        """Raise ValueError on edges to unknown nodes, self-loops, duplicates or bad positions."""
+        seen: set[frozenset[str]] = set()
+        for a, b in self.edges:
+            if a not in self.nodes or b not in self.nodes:
+                raise ValueError(f"edge ({a}, {b}) names an unknown node")
+            if a == b:
+                raise ValueError(f"edge ({a}, {b}) is a self-loop")
+            key = frozenset((a, b))
+            if key in seen:
+                raise ValueError(f"edge ({a}, {b}) is duplicated")
+            seen.add(key)
+        for k, v in self.nodes.items():
+            if not np.all(np.isfinite(v)):
+                raise ValueError(f"node {k} has a non-finite position {v.tolist()}")
+
+
+def _union_find_labels(n: int, edges: np.ndarray) -> np.ndarray:
+    """(n,) component label per node (the smallest node index of its component)."""
+    parent = np.arange(n)
+
+    def find(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for a, b in np.asarray(edges).reshape(-1, 2):
+        ra, rb = find(int(a)), find(int(b))
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+    return np.array([find(i) for i in range(n)], dtype=np.int64)
+
+
+# --------------------------------------------------------------------------------------------
+# Reading and writing
+# --------------------------------------------------------------------------------------------
+
+
+def graph_to_dict(graph: Graph) -> dict[str, Any]:
+    """DC-VLN dict of one scene: nodes in sorted id order, edges ``edge_<k>`` in graph order."""
+    graph.check()
+    return {
+        "nodes": {k: [float(x) for x in graph.nodes[k]] for k in sorted(graph.nodes)},
+        "edges": {f"edge_{i}": {"nodes": [a, b]} for i, (a, b) in enumerate(graph.edges)},
+    }
+
+
+def graph_from_dict(data: Any, source: str, scene_id: str) -> Graph:
+    """Validated :class:`Graph` from one scene's DC-VLN dict; errors name file, scene, field."""
+    where = f"{source}: scene {scene_id!r}"
+    if not isinstance(data, dict):
+        raise InputError(f"{where}: expected a mapping with 'nodes' and 'edges', got {type(data).__name__}")
+    for key in ("nodes", "edges"):
+        if key not in data:
+            raise InputError(f"{where}: missing field '{key}'")
+        if not isinstance(data[key], dict):
+            raise InputError(f"{where}: field '{key}' must be a mapping, got {type(data[key]).__name__}")
+    nodes: dict[str, np.ndarray] = {}
+    for node_id, pos in data["nodes"].items():
+        if (
+            not isinstance(pos, (list, tuple))
+            or len(pos) != 3
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in pos)
+            or not all(math.isfinite(v) for v in pos)
+        ):
+            raise InputError(f"{where}: nodes.{node_id}: expected [x, y, z] (3 finite numbers), got {pos!r}")
+        nodes[str(node_id)] = np.asarray(pos, dtype=np.float64)
+    edges: list[tuple[str, str]] = []
+    seen: set[frozenset[str]] = set()
+    for edge_id, edge in data["edges"].items():
+        field = f"edges.{edge_id}"
+        if not isinstance(edge, dict) or "nodes" not in edge:
+            raise InputError(f"{where}: {field}: missing field 'nodes'")
+        pair = edge["nodes"]
+        if not isinstance(pair, (list, tuple)) or len(pair) != 2 or not all(isinstance(v, str) for v in pair):
+            raise InputError(f"{where}: {field}.nodes: expected [node_id, node_id], got {pair!r}")
+        a, b = pair
+        for end in (a, b):
+            if end not in nodes:
+                raise InputError(f"{where}: {field}.nodes: unknown node {end!r}")
+        if a == b:
+            raise InputError(f"{where}: {field}.nodes: self-loop on node {a!r}")
+        key = frozenset((a, b))
+        if key in seen:
+            raise InputError(f"{where}: {field}.nodes: duplicate edge between {a!r} and {b!r}")
+        seen.add(key)
+        edges.append((a, b))
+    return Graph(nodes, edges)
+
+
+def write_graphs(path: str | os.PathLike[str], graphs: Mapping[str, Graph]) -> None:
+    """Write ``{scene_id: graph}`` atomically in DC-VLN format, scenes in sorted order."""
+    write_json(path, {s: graph_to_dict(graphs[s]) for s in sorted(graphs)}, indent=None)
+
+
+def read_graphs(path: str | os.PathLike[str]) -> dict[str, Graph]:
+    """Read a multi-scene DC-VLN graph file (InputError on malformed content)."""
+    data = read_json(path, "graph file")
+    if not isinstance(data, dict):
+        raise InputError(f"graph file {path}: expected a mapping of scene_id -> graph, got {type(data).__name__}")
+    return {str(s): graph_from_dict(g, str(path), str(s)) for s, g in data.items()}
+
+
+def read_dcvln_graph(path: str | os.PathLike[str]) -> Graph:
+    """Read one DC-VLN adapted scene file ``<scan>.json`` (``{"nodes", "edges"}``, y-up)."""
+    p = Path(path)
+    return graph_from_dict(read_json(p, "DC-VLN graph file"), str(p), p.stem)
+
+
+def read_dcvln_graphs(folder: str | os.PathLike[str]) -> dict[str, Graph]:
+    """All ``<scan>.json`` files of a folder, keyed by scan id (sorted)."""
+    files = sorted(Path(folder).glob("*.json"))
+    if not files:
+        raise InputError(f"no DC-VLN graph files (*.json) in {folder}")
+    return {f.stem: read_dcvln_graph(f) for f in files}
+
+
+def read_mp3d_connectivity(path: str | os.PathLike[str]) -> Graph:
+    """Original Matterport3D ``<scan>_connectivity.json`` as a y-up foot-position graph.
+
+    Each entry's pose is a 4x4 row-major camera->world matrix (z-up, metres); the foot point is
+    the camera position lowered by ``height``, mapped to Habitat as (x, y, z) -> (x, z, -y).
+    Only ``included`` viewpoints are kept; edges are the undirected ``unobstructed`` pairs
+    between included viewpoints.
+    """
+    p = Path(path)
+    data = read_json(p, "MP3D connectivity file")
+    if not isinstance(data, list):
+        raise InputError(f"{p}: expected a list of viewpoints, got {type(data).__name__}")
+    n = len(data)
+    rot = up_axis_rotation("z")
+    nodes: dict[str, np.ndarray] = {}
+    ids: list[str | None] = []
+    unob: list[list[bool]] = []
+    for i, vp in enumerate(data):
+        where = f"{p}: viewpoint {i}"
+        if not isinstance(vp, dict):
+            raise InputError(f"{where}: expected a mapping, got {type(vp).__name__}")
+        for key in ("image_id", "pose", "included", "unobstructed", "height"):
+            if key not in vp:
+                raise InputError(f"{where}: missing field '{key}'")
+        pose = np.asarray(vp["pose"], dtype=np.float64) if isinstance(vp["pose"], list) else None
+        if pose is None or pose.shape != (16,) or not np.all(np.isfinite(pose)):
+            raise InputError(f"{where}: pose: expected 16 finite numbers (4x4 row-major)")
+        if not isinstance(vp["unobstructed"], list) or len(vp["unobstructed"]) != n:
+            raise InputError(f"{where}: unobstructed: expected a list of {n} booleans")
+        if not isinstance(vp["height"], (int, float)):
+            raise InputError(f"{where}: height: expected a number, got {vp['height']!r}")
+        unob.append([bool(u) for u in vp["unobstructed"]])
+        if not vp["included"]:
+            ids.append(None)
+            continue
+        cam = pose.reshape(4, 4)[:3, 3]
+        foot_zup = cam - np.array([0.0, 0.0, float(vp["height"])])
+        node_id = str(vp["image_id"])
+        nodes[node_id] = rot @ foot_zup
+        ids.append(node_id)
+    edges = [
+        (ids[i], ids[j])  # type: ignore[misc]
+        for i in range(n)
+        for j in range(i + 1, n)
+        if ids[i] is not None and ids[j] is not None and (unob[i][j] or unob[j][i])
+    ]
+    return Graph(nodes, edges)
+
+
+# --------------------------------------------------------------------------------------------
+# Statistics
+# --------------------------------------------------------------------------------------------
+
+
+def _nn_distances(graph: Graph, level_gap: float = 1.0) -> np.ndarray:
+    """(N,) horizontal distance (m) from each node to its nearest node on the same level."""
+    pos = graph.positions()
+    if len(pos) < 2:
+        return np.zeros(0)
+    tree = cKDTree(pos[:, [0, 2]])
+    k = min(len(pos), 16)
+    dist, idx = tree.query(pos[:, [0, 2]], k=k)
+    same = np.abs(pos[idx, 1] - pos[:, None, 1]) < level_gap
+    same[:, 0] = False
+    dist = np.where(same, dist, np.inf)
+    out = dist.min(axis=1)
+    return out[np.isfinite(out)]
+
+
+def _summary(values: np.ndarray, prefix: str) -> dict[str, float]:
+    v = np.asarray(values, dtype=np.float64)
+    if v.size == 0:
+        return {f"{prefix}_{k}": float("nan") for k in ("mean", "median", "p5", "p95", "min", "max")}
+    p5, med, p95 = np.percentile(v, [5, 50, 95])
+    return {
+        f"{prefix}_mean": float(v.mean()),
+        f"{prefix}_median": float(med),
+        f"{prefix}_p5": float(p5),
+        f"{prefix}_p95": float(p95),
+        f"{prefix}_min": float(v.min()),
+        f"{prefix}_max": float(v.max()),
+    }
+
+
+def graph_statistics(graphs: Mapping[str, Graph], areas: Mapping[str, float] | None = None) -> dict[str, Any]:
+    """Pooled statistics over scenes, plus a per-scene table.
+
+    Lengths in metres, horizontal (x, z). ``degree_mean``/``degree_median`` are over nodes with
+    at least one edge (DC-VLN's samples); ``degree_mean_all`` = 2E/N. ``areas`` (navigable
+    m^2 per scene, optional) adds node density per m^2.
+    """
+    per_scene: dict[str, dict[str, Any]] = {}
+    lengths, lengths3, degs, nn = [], [], [], []
+    n_nodes = n_edges = n_iso = 0
+    for s in sorted(graphs):
+        g = graphs[s]
+        deg = np.array(list(g.degrees().values()), dtype=np.int64)
+        comps = g.connected_components()
+        iso = int((deg == 0).sum())
+        row: dict[str, Any] = {
+            "nodes": g.num_nodes,
+            "edges": g.num_edges,
+            "isolated_nodes": iso,
+            "components": len(comps),
+            "components_with_edges": sum(1 for c in comps if len(c) > 1),
+        }
+        if areas is not None and s in areas and areas[s] > 0:
+            row["navigable_area_m2"] = float(areas[s])
+            row["nodes_per_m2"] = g.num_nodes / float(areas[s])
+        per_scene[s] = row
+        n_nodes += g.num_nodes
+        n_edges += g.num_edges
+        n_iso += iso
+        degs.append(deg[deg > 0])
+        lengths.append(g.edge_lengths(horizontal=True))
+        lengths3.append(g.edge_lengths(horizontal=False))
+        nn.append(_nn_distances(g))
+    cat = lambda xs: np.concatenate(xs) if xs else np.zeros(0)  # noqa: E731
+    deg_all, len_all, len3_all, nn_all = cat(degs), cat(lengths), cat(lengths3), cat(nn)
+    comps_per = np.array([r["components_with_edges"] for r in per_scene.values()], dtype=np.float64)
+    out: dict[str, Any] = {
+        "scenes": len(per_scene),
+        "nodes": n_nodes,
+        "edges": n_edges,
+        "isolated_nodes": n_iso,
+        "isolated_fraction": n_iso / n_nodes if n_nodes else float("nan"),
+        "degree_mean": float(deg_all.mean()) if deg_all.size else float("nan"),
+        "degree_median": float(np.median(deg_all)) if deg_all.size else float("nan"),
+        "degree_max": int(deg_all.max()) if deg_all.size else 0,
+        "degree_mean_all": 2.0 * n_edges / n_nodes if n_nodes else float("nan"),
+        **_summary(len_all, "edge_length"),
+        "edge_length_3d_median": float(np.median(len3_all)) if len3_all.size else float("nan"),
+        "nn_distance_median": float(np.median(nn_all)) if nn_all.size else float("nan"),
+        "components_per_scene_mean": float(comps_per.mean()) if comps_per.size else float("nan"),
+        "components_per_scene_max": int(comps_per.max()) if comps_per.size else 0,
+        "scenes_connected": int((comps_per == 1).sum()),
+    }
+    if areas is not None:
+        area_total = sum(float(areas[s]) for s in per_scene if s in areas)
+        out["navigable_area_m2"] = area_total
+        out["nodes_per_m2"] = n_nodes / area_total if area_total > 0 else float("nan")
+    out["per_scene"] = per_scene
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Generation over a navigability model
+# --------------------------------------------------------------------------------------------
+
+
+class NavLike(Protocol):
+    """The part of :class:`pipeline.navigability.NavigabilityModel` that generation uses."""
+
+    def navigable_points(self) -> np.ndarray: ...
+    def clearance(self, points: np.ndarray) -> np.ndarray: ...
+    def segments_traversable(self, starts: np.ndarray, ends: np.ndarray) -> np.ndarray: ...
+    def components(self, points: np.ndarray) -> np.ndarray: ...
+    def shortest_path(self, start: np.ndarray, goal: np.ndarray) -> np.ndarray: ...
+    def snap(self, points: np.ndarray, max_vertical: float = 0.5) -> np.ndarray: ...
+
+
+@dataclasses.dataclass(frozen=True)
+class GraphConfig:
+    """Graph generation settings (metres unless noted).
+
+    spacing: typical horizontal distance between sampled nodes on one level; each node draws
+        its own radius ``spacing * (1 + spacing_jitter * u)``, u uniform in [-1, 1], and two
+        nodes on one level keep the mean of their radii apart (broadens edge lengths).
+    spacing_jitter: relative spread of the node radius, in [0, 1).
+    candidate_step: node candidates are the highest-clearance navigable point per square bin.
+    min_clearance: sampled nodes keep at least this distance to non-navigable space (repair
+        nodes in doorways/stairs may have less).
+    clearance_cap: clearances above this count as equal (ties broken at random).
+    min_edge_length / max_edge_length: horizontal edge length limits.
+    prune_factor: an edge of length L is removed when two kept shorter edges a-c-b with
+        |ac| + |cb| <= prune_factor * L join its ends (>= 1; larger prunes more).
+    target_degree: while the mean degree 2E/N exceeds this, pruning is repeated with the factor
+        raised by ``prune_step`` up to ``max_prune_factor`` (open halls need stronger pruning
+        than small rooms; 0 disables).
+    level_gap: nodes whose heights differ by more than this are on different levels.
+    max_grade: edge prefilter, |dy| <= max_grade * length + max_climb.
+    max_climb: vertical tolerance of the prefilter (the embodiment's step height).
+    """
+
+    spacing: float = 1.6
+    spacing_jitter: float = 0.3
+    candidate_step: float = 0.2
+    min_clearance: float = 0.3
+    clearance_cap: float = 0.8
+    min_edge_length: float = 0.4
+    max_edge_length: float = 4.0
+    prune_factor: float = 1.05
+    target_degree: float = 3.3
+    prune_step: float = 0.05
+    max_prune_factor: float = 1.6
+    level_gap: float = 1.0
+    max_grade: float = 1.0
+    max_climb: float = 0.2
+
+    def validate(self) -> None:
+        """Raise ValueError when a value is out of range."""
+        positive = ("spacing", "candidate_step", "clearance_cap", "max_edge_length", "level_gap", "max_grade")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        for name in ("min_clearance", "min_edge_length", "max_climb"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.candidate_step >= self.spacing:
+            raise ValueError(f"candidate_step ({self.candidate_step}) must be < spacing ({self.spacing})")
+        if self.min_edge_length >= self.max_edge_length:
+            raise ValueError(
+                f"min_edge_length ({self.min_edge_length}) must be < max_edge_length ({self.max_edge_length})"
+            )
+        if self.spacing * (1.0 + self.spacing_jitter) > self.max_edge_length:
+            raise ValueError(
+                f"spacing * (1 + spacing_jitter) ({self.spacing * (1 + self.spacing_jitter):.3g}) must be <= "
+                f"max_edge_length ({self.max_edge_length})"
+            )
+        if not 0.0 <= self.spacing_jitter < 1.0:
+            raise ValueError(f"spacing_jitter must be in [0, 1), got {self.spacing_jitter}")
+        if self.prune_factor < 1.0:
+            raise ValueError(f"prune_factor must be >= 1, got {self.prune_factor}")
+        if self.max_prune_factor < self.prune_factor:
+            raise ValueError(f"max_prune_factor ({self.max_prune_factor}) must be >= prune_factor ({self.prune_factor})")
+        if self.target_degree < 0 or not self.prune_step > 0:
+            raise ValueError(f"target_degree must be >= 0 and prune_step > 0, got {self.target_degree}, {self.prune_step}")
+
+
+@dataclasses.dataclass
+class _Candidates:
+    points: np.ndarray  # (C, 3) navigable floor points
+    clearance: np.ndarray  # (C,) m
+    component: np.ndarray  # (C,) navigable component id
+
+
+def _candidates(nav: NavLike, cfg: GraphConfig) -> _Candidates:
+    """Highest-clearance navigable point per (x, z, level) bin of ``candidate_step`` m."""
+    pts = np.asarray(nav.navigable_points(), dtype=np.float64).reshape(-1, 3)
+    if len(pts) == 0:
+        return _Candidates(np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64))
+    clear = np.asarray(nav.clearance(pts), dtype=np.float64)
+    key = np.stack(
+        [
+            np.floor(pts[:, 0] / cfg.candidate_step),
+            np.floor(pts[:, 2] / cfg.candidate_step),
+            np.floor(pts[:, 1] / cfg.level_gap),
+        ],
+        axis=1,
+    ).astype(np.int64)
+    order = np.lexsort((-clear, key[:, 2], key[:, 1], key[:, 0]))
+    k = key[order]
+    first = np.ones(len(k), bool)
+    first[1:] = np.any(k[1:] != k[:-1], axis=1)
+    sel = order[first]
+    comp = np.asarray(nav.components(pts[sel]), dtype=np.int64)
+    ok = comp >= 0
+    sel, comp = sel[ok], comp[ok]
+    return _Candidates(pts[sel], clear[sel], comp)
+
+
+def _poisson_sample(cand: _Candidates, cfg: GraphConfig, rng: np.random.Generator) -> list[int]:
+    """Greedy Poisson-disk selection in decreasing (capped) clearance order: candidate indices.
+
+    Each navigable component with candidates gets at least one node.
+    """
+    n = len(cand.points)
+    if n == 0:
+        return []
+    score = np.minimum(cand.clearance, cfg.clearance_cap) + 0.05 * rng.random(n)
+    radius = cfg.spacing * (1.0 + cfg.spacing_jitter * rng.uniform(-1.0, 1.0, n))
+    eligible = np.flatnonzero(cand.clearance >= cfg.min_clearance)
+    order = eligible[np.argsort(-score[eligible], kind="stable")]
+    cell = cfg.spacing * (1.0 + cfg.spacing_jitter)  # the largest possible separation
+    grid: dict[tuple[int, int], list[int]] = {}
+    chosen: list[int] = []
+    p = cand.points
+
+    def free(i: int) -> bool:
+        cx, cz = int(math.floor(p[i, 0] / cell)), int(math.floor(p[i, 2] / cell))
+        for dx in (-1, 0, 1):
+            for dz in (-1, 0, 1):
+                for j in grid.get((cx + dx, cz + dz), ()):
+                    d = p[j] - p[i]
+                    sep = 0.5 * (radius[i] + radius[j])
+                    if d[0] * d[0] + d[2] * d[2] < sep * sep and abs(d[1]) < cfg.level_gap:
+                        return False
+        return True
+
+    def add(i: int) -> None:
+        grid.setdefault((int(math.floor(p[i, 0] / cell)), int(math.floor(p[i, 2] / cell))), []).append(i)
+        chosen.append(i)
+
+    for i in order:
+        if free(int(i)):
+            add(int(i))
+    covered = set(cand.component[chosen].tolist())
+    for c in np.unique(cand.component):
+        if int(c) not in covered:
+            members = np.flatnonzero(cand.component == c)
+            add(int(members[np.argmax(cand.clearance[members])]))
+    return chosen
+
+
+def _candidate_pairs(pos: np.ndarray, comp: np.ndarray, cfg: GraphConfig) -> np.ndarray:
+    """(K, 2) index pairs i < j in one component within the length and grade limits."""
+    if len(pos) < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    pairs = cKDTree(pos[:, [0, 2]]).query_pairs(cfg.max_edge_length, output_type="ndarray")
+    if len(pairs) == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    pairs = np.sort(pairs, axis=1)
+    pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+    d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
+    h = np.hypot(d[:, 0], d[:, 2])
+    keep = (
+        (h >= cfg.min_edge_length)
+        & (np.abs(d[:, 1]) <= cfg.max_grade * h + cfg.max_climb)
+        & (comp[pairs[:, 0]] == comp[pairs[:, 1]])
+    )
+    return pairs[keep]
+
+
+def _traversable(nav: NavLike, pos: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    if len(pairs) == 0:
+        return np.zeros(0, bool)
+    return np.asarray(nav.segments_traversable(pos[pairs[:, 0]], pos[pairs[:, 1]]), dtype=bool).reshape(len(pairs))
+
+
+def _prune(pos: np.ndarray, edges: np.ndarray, factor: float) -> np.ndarray:
+    """Remove edges (longest first) bypassed by a kept two-hop path of shorter edges with total
+    length <= factor * length. Connectivity is preserved."""
+    if len(edges) == 0:
+        return edges
+    d = pos[edges[:, 1]] - pos[edges[:, 0]]
+    length = np.hypot(d[:, 0], d[:, 2])
+    adj: dict[int, dict[int, float]] = {}
+    for (a, b), L in zip(edges.tolist(), length.tolist()):
+        adj.setdefault(a, {})[b] = L
+        adj.setdefault(b, {})[a] = L
+    removed = np.zeros(len(edges), bool)
+    for k in np.argsort(-length, kind="stable"):
+        a, b = int(edges[k, 0]), int(edges[k, 1])
+        L = float(length[k])
+        na, nb = adj[a], adj[b]
+        small, big = (na, nb) if len(na) <= len(nb) else (nb, na)
+        for c, l1 in small.items():
+            l2 = big.get(c)
+            if l2 is not None and c not in (a, b) and l1 < L and l2 < L and l1 + l2 <= factor * L:
+                removed[k] = True
+                del adj[a][b], adj[b][a]
+                break
+    return edges[~removed]
+
+
+def _adaptive_prune(pos: np.ndarray, edges: np.ndarray, cfg: GraphConfig) -> np.ndarray:
+    """Prune with ``prune_factor``, raising it until the mean degree reaches ``target_degree``."""
+    factor = cfg.prune_factor
+    edges = _prune(pos, edges, factor)
+    while cfg.target_degree > 0 and 2.0 * len(edges) / max(len(pos), 1) > cfg.target_degree:
+        factor = round(factor + cfg.prune_step, 10)
+        if factor > cfg.max_prune_factor + 1e-9:
+            break
+        edges = _prune(pos, edges, factor)
+    return edges
+
+
+def _densify(nav: NavLike, path: np.ndarray, step: float = 0.25) -> np.ndarray:
+    """Polyline (P, 3) resampled at most ``step`` m apart (horizontally), snapped to the floor."""
+    out = [path[:1]]
+    for a, b in zip(path[:-1], path[1:]):
+        n = max(1, int(math.ceil(math.hypot(b[0] - a[0], b[2] - a[2]) / step)))
+        t = (np.arange(1, n + 1) / n)[:, None]
+        out.append(a + t * (b - a))
+    dense = np.concatenate(out)
+    snapped = np.asarray(nav.snap(dense), dtype=np.float64).reshape(-1, 3)
+    ok = np.all(np.isfinite(snapped), axis=1)
+    dense[ok] = snapped[ok]
+    return dense
+
+
+def _reachable(nav: NavLike, path: np.ndarray, i: int, cfg: GraphConfig) -> np.ndarray:
+    """Indices j > i of path points joined to point i by a traversable segment within
+    ``max_edge_length``."""
+    js = np.arange(i + 1, len(path))
+    d = path[js] - path[i]
+    js = js[np.hypot(d[:, 0], d[:, 2]) <= cfg.max_edge_length]
+    if len(js) == 0:
+        return js
+    ok = np.asarray(nav.segments_traversable(np.repeat(path[i][None], len(js), 0), path[js]), dtype=bool)
+    return js[ok.reshape(len(js))]
+
+
+def _chain(nav: NavLike, path: np.ndarray, cfg: GraphConfig) -> list[np.ndarray]:
+    """Interior points of a chain along ``path`` (P, 3) from its first to its last point.
+
+    From each chain point the next is, among the path points it sees (traversable straight
+    segment, at most ``max_edge_length``), the one of highest capped clearance in the farther
+    half (ties: the farthest), so chain nodes sit in open space rather than at corners. The
+    chain is then shortened wherever a point's two neighbours see each other.
+    """
+    path = _densify(nav, path)
+    clear = np.minimum(np.asarray(nav.clearance(path), dtype=np.float64), cfg.clearance_cap)
+    idx = [0]
+    last = len(path) - 1
+    while idx[-1] < last:
+        i = idx[-1]
+        js = _reachable(nav, path, i, cfg)
+        if len(js) == 0:
+            idx.append(i + 1)  # adjacent dense samples: accept the short step
+            continue
+        if js.max() == last:
+            idx.append(last)
+            break
+        far = js[js >= i + (js.max() - i) / 2.0]
+        best = far[np.lexsort((far, clear[far]))[-1]]
+        idx.append(int(best))
+    pts = [path[k] for k in idx]
+    k = 1
+    while k < len(pts) - 1:  # drop points whose neighbours are directly joinable
+        a, b = pts[k - 1], pts[k + 1]
+        if math.hypot(b[0] - a[0], b[2] - a[2]) <= cfg.max_edge_length and bool(
+            np.asarray(nav.segments_traversable(a[None], b[None])).reshape(-1)[0]
+        ):
+            del pts[k]
+        else:
+            k += 1
+    return [p.copy() for p in pts[1:-1]]
+
+
+class _Builder:
+    """Mutable node/edge state during repair."""
+
+    def __init__(self, pos: np.ndarray, comp: np.ndarray, edges: np.ndarray) -> None:
+        self.pos = [p for p in pos]
+        self.comp = [int(c) for c in comp]
+        self.edges: set[tuple[int, int]] = {(int(min(a, b)), int(max(a, b))) for a, b in edges}
+
+    def add_node(self, p: np.ndarray, comp: int) -> int:
+        self.pos.append(np.asarray(p, dtype=np.float64))
+        self.comp.append(comp)
+        return len(self.pos) - 1
+
+    def add_edge(self, a: int, b: int) -> None:
+        if a != b:
+            self.edges.add((min(a, b), max(a, b)))
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        e = np.array(sorted(self.edges), dtype=np.int64).reshape(-1, 2)
+        return np.stack(self.pos) if self.pos else np.zeros((0, 3)), np.array(self.comp, np.int64), e
+
+
+def _join_parts(nav: NavLike, st: _Builder, cfg: GraphConfig) -> None:
+    """Make the nodes of every navigable component one connected graph."""
+    while True:
+        pos, comp, edges = st.arrays()
+        labels = _union_find_labels(len(pos), edges)
+        target = None
+        for c in sorted(set(comp.tolist())):
+            members = np.flatnonzero(comp == c)
+            parts = np.unique(labels[members])
+            if len(parts) > 1:
+                sizes = [(int((labels[members] == p).sum()), int(p)) for p in parts]
+                target = (members, min(sizes)[1])
+                break
+        if target is None:
+            return
+        members, part = target
+        inside = members[labels[members] == part]
+        outside = members[labels[members] != part]
+        tree = cKDTree(pos[outside][:, [0, 2]])
+        hits = tree.query_ball_point(pos[inside][:, [0, 2]], cfg.max_edge_length)
+        pairs = np.array([(a, outside[j]) for a, js in zip(inside, hits) for j in js], dtype=np.int64).reshape(-1, 2)
+        if len(pairs):
+            d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
+            h = np.hypot(d[:, 0], d[:, 2])
+            pairs = pairs[np.abs(d[:, 1]) <= cfg.max_grade * h + cfg.max_climb]
+        ok = _traversable(nav, pos, pairs)
+        if ok.any():
+            good = pairs[ok]
+            d = pos[good[:, 1]] - pos[good[:, 0]]
+            k = int(np.argmin(np.hypot(d[:, 0], d[:, 2])))
+            st.add_edge(int(good[k, 0]), int(good[k, 1]))
+            continue
+        d3 = np.linalg.norm(pos[inside][:, None, :] - pos[outside][None, :, :], axis=2)
+        ia, ib = np.unravel_index(int(np.argmin(d3)), d3.shape)
+        a, b = int(inside[ia]), int(outside[ib])
+        path = np.asarray(nav.shortest_path(pos[a], pos[b]), dtype=np.float64).reshape(-1, 3)
+        if len(path) < 2:
+            raise RuntimeError(
+                f"graph repair: no navigable path between nodes at {pos[a].round(2).tolist()} and "
+                f"{pos[b].round(2).tolist()} although both lie in navigable component {comp[a]}"
+            )
+        path = np.concatenate([pos[a][None], path, pos[b][None]])
+        prev = a
+        for p in _chain(nav, path, cfg):
+            cur = st.add_node(p, int(comp[a]))
+            st.add_edge(prev, cur)
+            prev = cur
+        st.add_edge(prev, b)
+
+
+def _attach_lonely(nav: NavLike, st: _Builder, cand: _Candidates, cfg: GraphConfig) -> list[int]:
+    """Give nodes without edges (single-node components) a partner node; returns nodes that
+    could not be attached."""
+    pos, comp, edges = st.arrays()
+    deg = np.bincount(edges.reshape(-1), minlength=len(pos))
+    failed: list[int] = []
+    for a in np.flatnonzero(deg == 0):
+        m = np.flatnonzero(cand.component == comp[a])
+        d = cand.points[m] - pos[a]
+        h = np.hypot(d[:, 0], d[:, 2])
+        m = m[(h >= cfg.min_edge_length) & (h <= cfg.max_edge_length)]
+        ok = (
+            np.asarray(nav.segments_traversable(np.repeat(pos[a][None], len(m), 0), cand.points[m]), dtype=bool)
+            if len(m)
+            else np.zeros(0, bool)
+        )
+        m = m[ok.reshape(len(m))]
+        if len(m) == 0:
+            failed.append(int(a))
+            continue
+        d = cand.points[m] - pos[a]
+        score = np.minimum(np.hypot(d[:, 0], d[:, 2]), cfg.spacing) + 0.1 * np.minimum(
+            cand.clearance[m], cfg.clearance_cap
+        )
+        b = st.add_node(cand.points[m[int(np.argmax(score))]], int(comp[a]))
+        st.add_edge(int(a), b)
+    return failed
+
+
+def generate_graph(nav: NavLike, config: GraphConfig, rng: np.random.Generator, id_prefix: str = "n") -> Graph:
+    """Connectivity graph over a navigability model (deterministic for a given ``rng`` state).
+
+    Nodes: greedy Poisson-disk sample of high-clearance navigable floor points about
+    ``spacing`` m apart (per level). Edges: node pairs within the length limits whose straight
+    segment is traversable. Repair: nodes of each navigable component form one connected graph
+    (shortest straight traversable edge between parts, else a chain of intermediate nodes along
+    ``nav.shortest_path``), and every node has an edge (nodes alone in a component get a
+    partner; if none is possible they are dropped). Finally all traversable pairs plus the
+    repair edges are pruned by the two-hop rule toward ``target_degree``; pruning never
+    disconnects. Node ids are ``<id_prefix><index>``, in sampling order then repair order.
+    """
+    config.validate()
+    cand = _candidates(nav, config)
+    chosen = _poisson_sample(cand, config, rng)
+    if not chosen:
+        return Graph()
+    pos = cand.points[chosen]
+    comp = cand.component[chosen]
+    pairs = _candidate_pairs(pos, comp, config)
+    st = _Builder(pos, comp, pairs[_traversable(nav, pos, pairs)])
+    _join_parts(nav, st, config)
+    failed = set(_attach_lonely(nav, st, cand, config))
+    # Final edges: all traversable pairs among all nodes (repair nodes included) plus the
+    # repair edges (which may be shorter than min_edge_length), pruned (keeps connectivity).
+    pos, comp, repair_edges = st.arrays()
+    pairs = _candidate_pairs(pos, comp, config)
+    edges = np.concatenate([pairs[_traversable(nav, pos, pairs)], repair_edges])
+    edges = np.unique(np.sort(edges, axis=1), axis=0)
+    edges = _adaptive_prune(pos, edges, config)
+    keep = [i for i in range(len(pos)) if i not in failed]
+    width = max(4, len(str(len(keep) - 1)))
+    new_id = {old: f"{id_prefix}{k:0{width}d}" for k, old in enumerate(keep)}
+    nodes = {new_id[i]: pos[i] for i in keep}
+    edge_list = [(new_id[int(a)], new_id[int(b)]) for a, b in edges if int(a) in new_id and int(b) in new_id]
+    return Graph(nodes, edge_list)

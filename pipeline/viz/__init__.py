@@ -1,0 +1,1 @@
+"""Figures: top-down scene views (:mod:`pipeline.viz.topdown`) and heatmaps."""
