@@ -1,0 +1,173 @@
+"""LightningDataModule over the waypoint tables ``data/waypoints/{train,val_unseen}.parquet``.
+
+Tables are read only through :func:`pipeline.waypoint_table.load_waypoint_arrays`. The model
+input is chosen by ``DataConfig.input``:
+
+* ``'gradient'`` / ``'height'``: the ``obstacle_gradient`` / ``obstacle_height`` map ``(120, 12)``
+  as float (1 = obstacle), read from the table itself;
+* ``'depth'``: the 12-view depth panorama, for the depth baseline only. **Only this input follows
+  the ``panorama_path`` / ``panorama_index`` pointer** (read with
+  :class:`pipeline.panorama_store.PanoramaReader`, paths relative to ``panorama_root``); depth is
+  clipped to ``[0, max_depth]``, divided by ``max_depth`` (no-hit 0 stays 0) and average-pooled
+  to ``depth_size`` squared, lazily per item.
+
+Each item is a dict of tensors: ``input``, ``target`` (peak-10 heatmap), ``open_mask``
+(1 = open), ``mask_map`` (the obstacle map used for linear-reachability masking, all zeros when
+``mask`` is ``'none'``) and ``index`` (row in the table).
+
+Rotation augmentation (train only, ``rotate``): the whole sample is rolled by a random number of
+angle rows, by whole views (10 rows) for depth. The obstacle predictor is equivariant to shifts
+of ``rows_per_token`` rows and the depth baseline to 10-row shifts, so augmentation only adds
+information for sub-token shifts (``rows_per_token > 1``); it is off by default.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any, Literal
+
+import lightning as L
+import numpy as np
+import torch
+from torch.nn import functional as F
+from torch.utils.data import DataLoader, Dataset
+
+from pipeline.conventions import NUM_ANGLES, NUM_VIEWS, ROWS_PER_VIEW
+from pipeline.io import InputError
+from pipeline.waypoint_table import load_waypoint_arrays
+
+InputKind = Literal["gradient", "height", "depth"]
+MaskKind = Literal["input", "gradient", "height", "none"]
+
+
+@dataclasses.dataclass(frozen=True)
+class DataConfig:
+    """Data settings; ``mask='input'`` masks with the input map (no masking for depth input)."""
+
+    input: InputKind = "gradient"
+    mask: MaskKind = "input"
+    batch_size: int = 32
+    num_workers: int = 0
+    rotate: bool = False
+    max_depth: float = 10.0
+    depth_size: int = 64
+    panorama_root: str = "."
+
+    def validate(self) -> None:
+        if self.batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
+        if self.num_workers < 0:
+            raise ValueError(f"num_workers must be >= 0, got {self.num_workers}")
+        if self.max_depth <= 0:
+            raise ValueError(f"max_depth must be > 0, got {self.max_depth}")
+        if self.depth_size < 1:
+            raise ValueError(f"depth_size must be >= 1, got {self.depth_size}")
+
+    @property
+    def mask_source(self) -> str:
+        """Table column of the masking map, or ``'none'``."""
+        kind = self.input if self.mask == "input" else self.mask
+        return "none" if kind in ("none", "depth") else f"obstacle_{kind}"
+
+
+def normalise_depth(depth_m: np.ndarray, max_depth: float, size: int) -> torch.Tensor:
+    """``(12, H, W)`` metres -> ``(12, size, size)`` float32 in [0, 1] (clip, divide, avg-pool)."""
+    d = torch.from_numpy(np.clip(np.asarray(depth_m, np.float32), 0.0, max_depth) / max_depth)
+    if d.shape[-2:] != (size, size):
+        d = F.adaptive_avg_pool2d(d[None], size)[0]
+    return d.contiguous()
+
+
+class WaypointDataset(Dataset):
+    """Items of one waypoint table (see the module docstring)."""
+
+    def __init__(self, arrays: dict[str, Any], config: DataConfig, rotate: bool = False) -> None:
+        self.arrays = arrays
+        self.config = config
+        self.rotate = rotate
+        self._readers: dict[str, Any] = {}
+        zeros = np.zeros_like(arrays["obstacle_gradient"])
+        src = config.mask_source
+        self._mask_map = zeros if src == "none" else arrays[src]
+
+    def __len__(self) -> int:
+        return int(self.arrays["target"].shape[0])
+
+    def _depth(self, i: int) -> torch.Tensor:
+        from pipeline.panorama_store import PanoramaReader
+
+        rel = str(self.arrays["panorama_path"][i])
+        path = str(Path(self.config.panorama_root) / rel)
+        if path not in self._readers:
+            self._readers[path] = PanoramaReader(path)
+        depth = self._readers[path].depth(int(self.arrays["panorama_index"][i]))
+        if depth.shape[0] != NUM_VIEWS:
+            raise InputError(f"{path}: panorama {i} has {depth.shape[0]} views, expected {NUM_VIEWS}")
+        return normalise_depth(depth, self.config.max_depth, self.config.depth_size)
+
+    def _input(self, i: int) -> torch.Tensor:
+        if self.config.input == "depth":
+            return self._depth(i)
+        return torch.from_numpy(self.arrays[f"obstacle_{self.config.input}"][i].astype(np.float32))
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        item = {
+            "input": self._input(i),
+            "target": torch.from_numpy(np.array(self.arrays["target"][i], dtype=np.float32)),
+            "open_mask": torch.from_numpy(self.arrays["open_mask"][i].astype(np.float32)),
+            "mask_map": torch.from_numpy(self._mask_map[i].astype(np.float32)),
+        }
+        if self.rotate:
+            views = self.config.input == "depth"
+            k = int(torch.randint(NUM_VIEWS if views else NUM_ANGLES, ()).item())
+            item = rotate_item(item, k, views)
+        item["index"] = torch.tensor(i, dtype=torch.int64)
+        return item
+
+
+def rotate_item(item: dict[str, torch.Tensor], k: int, views: bool) -> dict[str, torch.Tensor]:
+    """Roll a sample by ``k`` rows (or ``k`` views = ``10 k`` rows when ``views``), consistently."""
+    rows = k * ROWS_PER_VIEW if views else k
+    out = {key: torch.roll(v, rows, dims=0) for key, v in item.items() if key != "input"}
+    out["input"] = torch.roll(item["input"], k if views else rows, dims=0)
+    return out
+
+
+class WaypointDataModule(L.LightningDataModule):
+    """Train / validation loaders over two waypoint tables."""
+
+    def __init__(self, train_path: str | Path, val_path: str | Path, config: DataConfig = DataConfig()) -> None:
+        super().__init__()
+        config.validate()
+        self.train_path = Path(train_path)
+        self.val_path = Path(val_path)
+        self.config = config
+        self.train_set: WaypointDataset | None = None
+        self.val_set: WaypointDataset | None = None
+
+    def setup(self, stage: str | None = None) -> None:
+        """Load the tables once (idempotent)."""
+        if self.train_set is None and stage in (None, "fit"):
+            self.train_set = WaypointDataset(load_waypoint_arrays(self.train_path), self.config, rotate=self.config.rotate)
+        if self.val_set is None and stage in (None, "fit", "validate"):
+            self.val_set = WaypointDataset(load_waypoint_arrays(self.val_path), self.config, rotate=False)
+        for path, ds in ((self.train_path, self.train_set), (self.val_path, self.val_set)):
+            if ds is not None and len(ds) == 0:
+                raise InputError(f"waypoint table {path} has no rows")
+
+    def _loader(self, ds: WaypointDataset | None, shuffle: bool) -> DataLoader:
+        assert ds is not None, "call setup() first"
+        return DataLoader(
+            ds,
+            batch_size=self.config.batch_size,
+            shuffle=shuffle,
+            num_workers=self.config.num_workers,
+            persistent_workers=self.config.num_workers > 0,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader(self.train_set, shuffle=True)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader(self.val_set, shuffle=False)

@@ -1,0 +1,214 @@
+"""Heatmap -> waypoints: linear-reachability logit masking, softmax, circular greedy NMS, top-K.
+
+Steps (paper, "Masking for linear reachability"; DC-VLN ``nms``):
+
+1. For every angle row, cells at and beyond the row's first obstacle are set to ``-inf``
+   (the agent turns, then moves straight, so a waypoint behind an obstacle is unreachable).
+2. Softmax over all 1440 cells (one distribution per map, as DC-VLN).
+3. Greedy NMS: pick the highest remaining cell, suppress a box of +-``nms_rows`` angle rows and
+   +-``nms_cols`` distance bins around it, repeat up to ``k`` times. Selection runs on the masked
+   logits (same order as the probabilities, no underflow); a masked cell is never picked, so fewer
+   than ``k`` waypoints come back when the reachable cells run out.
+
+Differences from DC-VLN's code, on purpose:
+
+* The **angle axis is circular** in the suppression box (row distance ``min(|dr|, 120 - |dr|)``).
+  DC-VLN pads one row on each side, wraps the *distance* axis instead, and so wastes a pick on the
+  pad copy of a seam peak (often 4 waypoints near 0/360 deg) and lets a peak at row 0 leave rows
+  115..119 unsuppressed in that round.
+* The distance axis is **not** circular (DC-VLN's wrap let a peak at bin 11 suppress bins 0..4).
+* Rows are integers (DC-VLN's ``ix / 12`` true division shifted the window by a fraction).
+
+Waypoints are cells ``(row, col)``; angle ``row * 3 deg`` clockwise from the heading, distance
+``0.25 (col + 1)`` m; world ``(x, z)`` via :func:`pipeline.conventions.cell_to_world`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+
+from pipeline.conventions import NUM_ANGLES, NUM_DISTANCES, cell_to_world, column_distance, row_angle
+
+
+@dataclasses.dataclass(frozen=True)
+class DecodeConfig:
+    """NMS settings (DC-VLN: k 5, window +-5 rows, +-7 distance bins, no threshold)."""
+
+    k: int = 5
+    nms_rows: int = 5
+    nms_cols: int = 7
+    min_prob: float = 0.0
+    include_first: bool = False  # also allow the first obstacle cell of a row (its lower edge)
+
+    def validate(self) -> None:
+        if self.k < 1:
+            raise ValueError(f"k must be >= 1, got {self.k}")
+        if self.nms_rows < 0 or self.nms_cols < 0:
+            raise ValueError("nms_rows and nms_cols must be >= 0")
+        if not 0.0 <= self.min_prob < 1.0:
+            raise ValueError(f"min_prob must be in [0, 1), got {self.min_prob}")
+
+
+@dataclasses.dataclass
+class Waypoints:
+    """Decoded waypoints of a batch, padded to ``k`` (invalid slots: row/col -1, score 0)."""
+
+    rows: np.ndarray  # (B, k) int64
+    cols: np.ndarray  # (B, k) int64
+    scores: np.ndarray  # (B, k) float32 softmax probability
+    valid: np.ndarray  # (B, k) bool
+
+    @property
+    def angles(self) -> np.ndarray:
+        """Relative clockwise angles in radians (NaN where invalid)."""
+        return np.where(self.valid, row_angle(self.rows), np.nan)
+
+    @property
+    def distances(self) -> np.ndarray:
+        """Decoded distances in metres (NaN where invalid)."""
+        return np.where(self.valid, column_distance(self.cols), np.nan)
+
+    @property
+    def counts(self) -> np.ndarray:
+        """Number of waypoints per sample."""
+        return self.valid.sum(axis=1)
+
+    def world(self, positions: np.ndarray, headings: np.ndarray) -> np.ndarray:
+        """World ``(x, z)`` of every waypoint, ``(B, k, 2)``, NaN where invalid.
+
+        ``positions``: ``(B, 3)`` world ``[x, y, z]`` or ``(B, 2)`` ``(x, z)``; ``headings``: ``(B,)`` radians.
+        """
+        pos = np.asarray(positions, dtype=np.float64)
+        xz = pos[:, [0, 2]] if pos.shape[-1] == 3 else pos
+        out = np.full(self.rows.shape + (2,), np.nan)
+        for b in range(self.rows.shape[0]):
+            v = self.valid[b]
+            out[b, v] = cell_to_world(xz[b], float(headings[b]), self.rows[b, v], self.cols[b, v])
+        return out
+
+    def per_sample(self, b: int) -> list[tuple[int, int]]:
+        """The ``(row, col)`` cells of sample ``b``, best first."""
+        v = self.valid[b]
+        return list(zip(self.rows[b, v].tolist(), self.cols[b, v].tolist()))
+
+
+def linear_reachability_mask(
+    obstacle_map: np.ndarray | torch.Tensor, include_first: bool = False
+) -> np.ndarray | torch.Tensor:
+    """True for cells strictly before the first obstacle of their row; ``(..., 120, 12)``.
+
+    With ``include_first`` the first obstacle cell is kept too (same semantics as
+    :func:`pipeline.obstacle_map.linear_reachability_mask`, which is 2-D numpy only). Works on
+    batched numpy arrays and torch tensors (returns the same kind). Nonzero = obstacle.
+    """
+    if isinstance(obstacle_map, torch.Tensor):
+        blocked = torch.cumsum((obstacle_map != 0).to(torch.int32), dim=-1)
+        if include_first:
+            blocked = blocked - (obstacle_map != 0).to(torch.int32)
+        return blocked == 0
+    obs = np.asarray(obstacle_map) != 0
+    blocked = np.cumsum(obs, axis=-1)
+    if include_first:
+        blocked = blocked - obs
+    return blocked == 0
+
+
+def mask_logits(logits: torch.Tensor, reachable: torch.Tensor | None) -> torch.Tensor:
+    """Logits with unreachable cells set to ``-inf`` (``reachable=None``: unchanged)."""
+    if reachable is None:
+        return logits
+    return logits.masked_fill(~reachable.to(torch.bool), float("-inf"))
+
+
+def masked_softmax(logits: torch.Tensor) -> torch.Tensor:
+    """Softmax over all cells of each map ``(B, 120, 12)``; a fully masked map gives zeros."""
+    b = logits.shape[0]
+    p = torch.softmax(logits.reshape(b, -1).float(), dim=-1)
+    return torch.nan_to_num(p, nan=0.0).reshape(logits.shape)
+
+
+def _suppression_box(rows: torch.Tensor, cols: torch.Tensor, nms_rows: int, nms_cols: int) -> torch.Tensor:
+    """(B, 120, 12) boolean box around each picked cell; circular in angle, not in distance."""
+    r = torch.arange(NUM_ANGLES, device=rows.device)
+    c = torch.arange(NUM_DISTANCES, device=rows.device)
+    dr = (r[None, :] - rows[:, None]).abs()
+    dr = torch.minimum(dr, NUM_ANGLES - dr)
+    dc = (c[None, :] - cols[:, None]).abs()
+    return (dr <= nms_rows)[:, :, None] & (dc <= nms_cols)[:, None, :]
+
+
+@torch.no_grad()
+def nms(logits: torch.Tensor, config: DecodeConfig = DecodeConfig()) -> Waypoints:
+    """Greedy circular NMS on (already masked) logits ``(B, 120, 12)``; see the module docstring."""
+    logits = logits.detach().float()
+    b = logits.shape[0]
+    probs = masked_softmax(logits).reshape(b, -1)
+    work = logits.reshape(b, -1).clone()
+    rows = torch.full((b, config.k), -1, dtype=torch.int64)
+    cols = torch.full((b, config.k), -1, dtype=torch.int64)
+    scores = torch.zeros((b, config.k))
+    valid = torch.zeros((b, config.k), dtype=torch.bool)
+    for i in range(config.k):
+        best, ix = work.max(dim=1)
+        p = probs.gather(1, ix[:, None])[:, 0]
+        ok = torch.isfinite(best) & (p > config.min_prob) if config.min_prob > 0 else torch.isfinite(best)
+        r, c = ix // NUM_DISTANCES, ix % NUM_DISTANCES
+        rows[:, i] = torch.where(ok, r, -1).cpu()
+        cols[:, i] = torch.where(ok, c, -1).cpu()
+        scores[:, i] = torch.where(ok, p, 0.0).cpu()
+        valid[:, i] = ok.cpu()
+        box = _suppression_box(r, c, config.nms_rows, config.nms_cols).reshape(b, -1) & ok[:, None]
+        work = work.masked_fill(box, float("-inf"))
+    return Waypoints(rows.numpy(), cols.numpy(), scores.numpy(), valid.numpy())
+
+
+def decode(
+    logits: torch.Tensor | np.ndarray,
+    obstacle_map: torch.Tensor | np.ndarray | None = None,
+    config: DecodeConfig = DecodeConfig(),
+) -> Waypoints:
+    """Mask by linear reachability of ``obstacle_map`` (if given), then NMS top-K.
+
+    ``logits``: ``(B, 120, 12)`` or a single ``(120, 12)`` map (then B = 1).
+    """
+    lg = torch.as_tensor(logits)
+    if lg.ndim == 2:
+        lg = lg[None]
+    reach = None
+    if obstacle_map is not None:
+        om = torch.as_tensor(obstacle_map)
+        om = om[None] if om.ndim == 2 else om
+        reach = linear_reachability_mask(om, config.include_first).to(lg.device)  # type: ignore[union-attr]
+    return nms(mask_logits(lg.float(), reach), config)
+
+
+def selection_map(wp: Waypoints) -> np.ndarray:
+    """``(B, 120, 12)`` map with each waypoint's probability at its cell, 0 elsewhere (DC-VLN's NMS output)."""
+    out = np.zeros((wp.rows.shape[0], NUM_ANGLES, NUM_DISTANCES), dtype=np.float32)
+    bi, ki = np.nonzero(wp.valid)
+    out[bi, wp.rows[bi, ki], wp.cols[bi, ki]] = wp.scores[bi, ki]
+    return out
+
+
+def waypoint_scores(wp: Waypoints, target: np.ndarray, open_mask: np.ndarray) -> dict[str, float]:
+    """Sums behind DC-VLN's Avg. Score and %Open for a batch (pool them across batches).
+
+    Returns ``score_sum`` (sum over samples of the mean peak-10 target value at the picks; a sample
+    with no pick scores 0), ``samples``, ``open`` (picks on open cells, ``open_mask`` 1 = open) and
+    ``candidates``. ``avg_score = score_sum / samples``, ``%Open = open / candidates``.
+    """
+    bi, ki = np.nonzero(wp.valid)
+    r, c = wp.rows[bi, ki], wp.cols[bi, ki]
+    tv = np.zeros(wp.valid.shape)
+    tv[bi, ki] = np.asarray(target)[bi, r, c]
+    counts = wp.counts
+    per = np.where(counts > 0, tv.sum(axis=1) / np.maximum(counts, 1), 0.0)
+    return {
+        "score_sum": float(per.sum()),
+        "samples": float(wp.valid.shape[0]),
+        "open": float((np.asarray(open_mask)[bi, r, c] != 0).sum()),
+        "candidates": float(counts.sum()),
+    }

@@ -1,0 +1,158 @@
+"""Train a waypoint predictor: ``train_predictor`` (library) and ``main`` (``python -m pipeline.model.train``).
+
+Outputs at fixed paths (DVC-friendly):
+
+* ``<out_dir>/best.ckpt`` (best ``config.monitor``), ``<out_dir>/last.ckpt``;
+* ``<config.csv_dir>/<config.name>/metrics.csv`` (CSVLogger, fixed version) for ``dvc plots``;
+* an MLflow run in the **explicit** ``tracking_uri`` (never the default), tagged with the git commit
+  and ``DVC_EXP_NAME``.
+
+Seeded with ``L.seed_everything(seed, workers=True)``; ``deterministic`` from the config (True on
+CPU). ``accelerator`` / ``devices`` / ``strategy`` come from the config, so DDP is a config change.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+from lightning.pytorch.callbacks import ModelCheckpoint
+from lightning.pytorch.loggers import CSVLogger, MLFlowLogger
+
+from pipeline.io import write_json
+from pipeline.model.datamodule import WaypointDataModule
+from pipeline.model.lightning_module import (  # noqa: F401  (load_* re-exported)
+    TrainConfig,
+    WaypointModule,
+    config_to_dict,
+    load_checkpoint,
+    load_predictor,
+)
+from pipeline.params import build, load_params, section
+
+CKPT_BEST = "best"
+CKPT_LAST = "last"
+
+
+def git_commit() -> str:
+    """HEAD commit of the working folder's repository, or ``'unknown'``."""
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=True)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def _loggers(config: TrainConfig, tracking_uri: str, run_name: str) -> tuple[MLFlowLogger, CSVLogger]:
+    if not tracking_uri:
+        raise ValueError("tracking_uri must be given explicitly (e.g. sqlite:////abs/path/mlflow.db)")
+    tags = {"git_commit": git_commit(), "dvc_exp_name": os.environ.get("DVC_EXP_NAME", ""), "predictor": config.name}
+    mlf = MLFlowLogger(experiment_name=config.experiment, run_name=run_name, tracking_uri=tracking_uri, tags=tags)
+    csv = CSVLogger(save_dir=config.csv_dir, name=config.name, version="")
+    return mlf, csv
+
+
+def _clear_outputs(out_dir: Path, csv_file: Path) -> None:
+    """Remove this run's previous outputs so no stale checkpoint or CSV row survives a rerun."""
+    for p in (out_dir / f"{CKPT_BEST}.ckpt", out_dir / f"{CKPT_LAST}.ckpt", csv_file):
+        if p.exists():
+            p.unlink()
+
+
+def _best_metrics(history: list[dict[str, float]], monitor: str, mode: str) -> dict[str, float]:
+    if not history:
+        return {}
+    pick = max if mode == "max" else min
+    return dict(pick(history, key=lambda h: h.get(monitor, float("nan"))))
+
+
+def train_predictor(
+    config: TrainConfig,
+    train_path: str | Path,
+    val_path: str | Path,
+    out_dir: str | Path,
+    tracking_uri: str,
+    run_name: str,
+    max_steps: int = -1,
+) -> dict[str, Any]:
+    """Fit a predictor; returns ``{best_ckpt, last_ckpt, metrics, run_id, csv}``.
+
+    ``metrics`` are the validation metrics of the best epoch plus ``epoch`` and ``train_seconds``.
+    ``max_steps`` (-1 = no limit) exists for smoke tests.
+    """
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    L.seed_everything(config.seed, workers=True)
+    mlf, csv = _loggers(config, tracking_uri, run_name)
+    csv_file = Path(csv.log_dir) / "metrics.csv"
+    _clear_outputs(out, csv_file)
+    ckpt = ModelCheckpoint(
+        dirpath=str(out),
+        filename=CKPT_BEST,
+        monitor=config.monitor,
+        mode=config.monitor_mode,
+        save_top_k=1,
+        save_last=True,
+        auto_insert_metric_name=False,
+        enable_version_counter=False,
+    )
+    module = WaypointModule(config_to_dict(config))
+    data = WaypointDataModule(train_path, val_path, config.data)
+    trainer = L.Trainer(
+        max_epochs=config.epochs,
+        max_steps=max_steps,
+        accelerator=config.accelerator,
+        devices=config.devices,
+        strategy=config.strategy,
+        precision=config.precision,
+        deterministic=config.deterministic,
+        enable_progress_bar=config.enable_progress_bar,
+        enable_model_summary=False,
+        log_every_n_steps=config.log_every_n_steps,
+        num_sanity_val_steps=0,
+        logger=[mlf, csv],
+        callbacks=[ckpt],
+        default_root_dir=str(out),
+    )
+    t0 = time.perf_counter()
+    trainer.fit(module, datamodule=data)
+    metrics = _best_metrics(module.history, config.monitor, config.monitor_mode)
+    metrics["train_seconds"] = time.perf_counter() - t0
+    return {
+        "best_ckpt": str(out / f"{CKPT_BEST}.ckpt"),
+        "last_ckpt": str(out / f"{CKPT_LAST}.ckpt"),
+        "metrics": metrics,
+        "run_id": mlf.run_id,
+        "csv": str(csv_file),
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    """CLI: train one predictor from a ``params.yaml`` section and write its metrics JSON."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--params", default="params.yaml")
+    ap.add_argument("--section", default="train", help="params.yaml section holding a TrainConfig")
+    ap.add_argument("--train", default="data/waypoints/train.parquet")
+    ap.add_argument("--val", default="data/waypoints/val_unseen.parquet")
+    ap.add_argument("--models-dir", default="models")
+    ap.add_argument("--tracking-uri", default=os.environ.get("MLFLOW_TRACKING_URI", ""))
+    ap.add_argument("--metrics", default=None, help="metrics JSON (default <csv_dir>/<name>/summary.json)")
+    args = ap.parse_args(argv)
+    params = load_params(args.params)
+    config = build(TrainConfig, section(params, args.section, args.params), args.section, args.params)
+    uri = args.tracking_uri or f"sqlite:///{Path('mlflow.db').resolve()}"
+    run_name = os.environ.get("DVC_EXP_NAME") or config.name
+    result = train_predictor(config, args.train, args.val, Path(args.models_dir) / config.name, uri, run_name)
+    metrics_path = args.metrics or str(Path(config.csv_dir) / config.name / "summary.json")
+    write_json(metrics_path, {k.replace("/", "_"): v for k, v in result["metrics"].items()})
+    print(f"best checkpoint {result['best_ckpt']}; metrics {result['metrics']}")
+
+
+if __name__ == "__main__":
+    main()
