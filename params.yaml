@@ -56,3 +56,81 @@ navigability:
   min_component_area: 4.0
   require_ceiling: true
   nthreads: 0
+
+graphs:
+  source: generate        # generate | mp3d_connectivity | dcvln (import_dir holds <scan>_connectivity.json / <scan>.json)
+  import_dir: ""
+  reference_dcvln_dir: ../shared/data/dcvln_graphs   # DC-VLN's MP3D graphs, for the statistics report only
+  figures: true
+  generate:
+    spacing: 1.7
+    spacing_jitter: 0.3
+    min_clearance: 0.3
+    min_edge_length: 0.4
+    max_edge_length: 4.0
+    prune_factor: 1.05
+    target_degree: 3.3
+
+render:
+  workers: 2
+  node_heading: 0.0
+  renderer:
+    nthreads: 0
+    rgb: true
+
+obstacle_maps:
+  gradient_threshold: 0.75   # rise per metre of run (0.19 m over one 0.25 m cell)
+  unobserved: free           # chosen by measurement: see docs/obstacle_maps.md
+  gradient: climb
+  run: cell
+  max_point_height: 1.5
+  height_min: 0.25           # fixed-height baseline band above the foot (Sim-2-Sim)
+  height_max: 1.5
+  pixel_stride: 1
+
+waypoints:
+  node_heading: 0.0
+  figure_nodes: 4
+  heatmap:
+    peak: 10.0
+    sigma_angle: 1.0
+    sigma_distance: 2.0
+    truncate: 4.0
+    pad_columns: 10
+    min_peak_fraction: 0.75
+    skip_closer_in_row: true
+
+train:
+  common:
+    loss: masked_ce            # mse (DC-VLN) | ce | masked_ce; see docs/design.md
+    lr: 1.0e-4                 # paper: AdamW, lr 1e-4, batch 32, 30 epochs
+    weight_decay: 0.01
+    epochs: 30
+    accelerator: cpu           # cpu | gpu | auto; devices / strategy go straight to Lightning
+    devices: 1
+    strategy: auto
+    precision: 32-true
+    deterministic: true
+    log_every_n_steps: 10
+    monitor: val/avg_score
+    monitor_mode: max
+    experiment: waypoint_predictor
+    csv_dir: reports/training
+    obstacle: {d_model: 64, heads: 4, ff: 128, dropout: 0.1, layers: 2, rows_per_token: 1, conv_kernel: 5}
+    depth: {depth_size: 64, d_model: 64, heads: 4, ff: 128, dropout: 0.3, layers: 2, neighbor: 1, heatmap_offset: 5}
+    data: {batch_size: 32, num_workers: 0, rotate: false, depth_size: 64}
+    decode: {k: 5, nms_rows: 5, nms_cols: 7}
+  variants:
+    obstacle_gradient: {model: obstacle, data: {input: gradient, mask: input}}
+    obstacle_height: {model: obstacle, data: {input: height, mask: input}}
+    depth: {model: depth, data: {input: depth, mask: input}}
+
+evaluate:
+  figure_nodes: 6
+  batch_size: 64
+  decode: {k: 5, nms_rows: 5, nms_cols: 7}
+
+export:
+  variant: obstacle_gradient
+  parity_nodes: 64
+  config: {example_batch: 2, max_batch: 4096, parity_batches: [1, 7], atol: 1.0e-4}

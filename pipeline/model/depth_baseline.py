@@ -93,6 +93,6 @@ class DepthBaseline(nn.Module):
         if x.shape[-2:] != (self.config.depth_size, self.config.depth_size):
             x = F.adaptive_avg_pool2d(x, self.config.depth_size)
         tokens = self.encoder_cnn(x).reshape(b, v, -1)
-        tokens = self.encoder(tokens, mask=self.attn_mask)
+        tokens = self.encoder(tokens, mask=self.attn_mask, is_causal=False)
         logits = self.head(self.norm(tokens)).reshape(b, NUM_ANGLES, NUM_DISTANCES)
         return torch.roll(logits, -self.config.heatmap_offset, dims=1)

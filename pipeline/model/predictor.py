@@ -109,6 +109,6 @@ class ObstaclePredictor(nn.Module):
         tokens = obstacle.reshape(b, self.config.num_tokens, -1).to(self.embed.weight.dtype)
         x = self.embed(tokens)
         x = x + self.context(x.transpose(1, 2)).transpose(1, 2)
-        x = self.encoder(x, mask=self.attn_mask)
+        x = self.encoder(x, mask=self.attn_mask, is_causal=False)
         x = self.head(self.norm(x))
         return x.reshape(b, NUM_ANGLES, NUM_DISTANCES)

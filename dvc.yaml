@@ -1,0 +1,236 @@
+# The pipeline: scenes -> navigability -> graphs -> render -> obstacle_maps -> waypoints
+#               -> train -> evaluate -> export.  Each stage lists its own module, the library
+# code it imports, its inputs and its own params section.
+stages:
+  scenes:
+    cmd: python -m pipeline.stages.scenes
+    deps:
+      - pipeline/stages/scenes.py
+      - pipeline/stages/common.py
+      - pipeline/scenes
+      - pipeline/io.py
+      - pipeline/params.py
+    params:
+      - seed
+      - scenes
+    outs:
+      - data/scenes
+
+  navigability:
+    cmd: python -m pipeline.stages.navigability
+    deps:
+      - pipeline/stages/navigability.py
+      - pipeline/stages/common.py
+      - pipeline/navigability.py
+      - pipeline/scenes
+      - pipeline/io.py
+      - pipeline/params.py
+      - data/scenes
+    params:
+      - embodiment
+      - navigability
+    outs:
+      - data/navigability
+
+  graphs:
+    cmd: python -m pipeline.stages.graphs
+    deps:
+      - pipeline/stages/graphs.py
+      - pipeline/stages/common.py
+      - pipeline/graph.py
+      - pipeline/navigability.py
+      - pipeline/viz/topdown.py
+      - pipeline/scenes
+      - pipeline/io.py
+      - pipeline/params.py
+      - data/scenes
+      - data/navigability
+    params:
+      - seed
+      - embodiment
+      - graphs
+    outs:
+      - data/graphs
+      - reports/figures/topdown
+    metrics:
+      - reports/graph_stats.json:
+          cache: false
+
+  render:
+    cmd: python -m pipeline.stages.render
+    deps:
+      - pipeline/stages/render.py
+      - pipeline/stages/common.py
+      - pipeline/render.py
+      - pipeline/panorama_store.py
+      - pipeline/graph.py
+      - pipeline/conventions.py
+      - pipeline/scenes
+      - pipeline/io.py
+      - pipeline/params.py
+      - data/scenes
+      - data/graphs
+    params:
+      - embodiment
+      - render
+    outs:
+      - data/panoramas
+
+  obstacle_maps:
+    cmd: python -m pipeline.stages.obstacle_maps
+    deps:
+      - pipeline/stages/obstacle_maps.py
+      - pipeline/stages/common.py
+      - pipeline/obstacle_map.py
+      - pipeline/panorama_store.py
+      - pipeline/conventions.py
+      - pipeline/io.py
+      - pipeline/params.py
+      - data/panoramas
+    params:
+      - embodiment
+      - obstacle_maps
+    outs:
+      - data/obstacle_maps
+
+  waypoints:
+    cmd: python -m pipeline.stages.waypoints
+    deps:
+      - pipeline/stages/waypoints.py
+      - pipeline/stages/common.py
+      - pipeline/stages/navigability.py
+      - pipeline/stages/obstacle_maps.py
+      - pipeline/heatmap.py
+      - pipeline/waypoint_table.py
+      - pipeline/metrics/obstacle_quality.py
+      - pipeline/obstacle_map.py
+      - pipeline/navigability.py
+      - pipeline/graph.py
+      - pipeline/panorama_store.py
+      - pipeline/viz
+      - pipeline/conventions.py
+      - pipeline/scenes
+      - pipeline/io.py
+      - pipeline/params.py
+      - data/scenes
+      - data/navigability
+      - data/graphs
+      - data/obstacle_maps
+      - data/panoramas
+    params:
+      - seed
+      - waypoints
+    outs:
+      - data/waypoints
+      - reports/figures/waypoints
+    metrics:
+      - reports/obstacle_maps.json:
+          cache: false
+
+  train:
+    foreach: [obstacle_gradient, obstacle_height, depth]
+    do:
+      cmd: python -m pipeline.stages.train ${item}
+      deps:
+        - pipeline/stages/train.py
+        - pipeline/stages/common.py
+        - pipeline/model
+        - pipeline/waypoint_table.py
+        - pipeline/panorama_store.py
+        - pipeline/conventions.py
+        - pipeline/io.py
+        - pipeline/params.py
+        - data/waypoints
+        - data/panoramas
+      params:
+        - seed
+        - embodiment
+        - train
+      outs:
+        - models/${item}/best.ckpt
+        - models/${item}/last.ckpt
+        - reports/training/${item}/metrics.csv:
+            cache: false
+      metrics:
+        - reports/training/${item}/summary.json:
+            cache: false
+
+  evaluate:
+    cmd: python -m pipeline.stages.evaluate
+    deps:
+      - pipeline/stages/evaluate.py
+      - pipeline/stages/train.py
+      - pipeline/stages/common.py
+      - pipeline/metrics
+      - pipeline/model
+      - pipeline/predictions.py
+      - pipeline/viz
+      - pipeline/waypoint_table.py
+      - pipeline/panorama_store.py
+      - pipeline/conventions.py
+      - pipeline/io.py
+      - pipeline/params.py
+      - data/waypoints
+      - data/panoramas
+      - models/obstacle_gradient/best.ckpt
+      - models/obstacle_height/best.ckpt
+      - models/depth/best.ckpt
+    params:
+      - seed
+      - embodiment
+      - train
+      - evaluate
+    outs:
+      - data/predictions
+      - reports/figures/predictions
+      - reports/waypoint_table.md:
+          cache: false
+    metrics:
+      - reports/waypoint_metrics.json:
+          cache: false
+
+  export:
+    cmd: python -m pipeline.stages.export
+    deps:
+      - pipeline/stages/export.py
+      - pipeline/stages/train.py
+      - pipeline/export.py
+      - pipeline/model
+      - pipeline/waypoint_table.py
+      - pipeline/io.py
+      - pipeline/params.py
+      - models/obstacle_gradient/best.ckpt
+      - data/waypoints
+    params:
+      - export
+    outs:
+      - models/export
+    metrics:
+      - reports/export.json:
+          cache: false
+
+plots:
+  - training_loss:
+      template: linear
+      x: step
+      y:
+        reports/training/obstacle_gradient/metrics.csv: train/loss_step
+        reports/training/obstacle_height/metrics.csv: train/loss_step
+        reports/training/depth/metrics.csv: train/loss_step
+  - val_avg_score:
+      template: linear
+      x: epoch
+      y:
+        reports/training/obstacle_gradient/metrics.csv: val/avg_score
+        reports/training/obstacle_height/metrics.csv: val/avg_score
+        reports/training/depth/metrics.csv: val/avg_score
+  - reports/figures/topdown
+  - reports/figures/waypoints
+  - reports/figures/predictions
+
+artifacts:
+  waypoint-predictor:
+    path: models/export/predictor.onnx
+    type: model
+    desc: Obstacle-map waypoint predictor (120x12 gradient obstacle map -> 120x12 logits), ONNX, dynamic batch
+    labels: [vln-ce, waypoints, obstacle-map]

@@ -1,0 +1,66 @@
+"""Stage ``export``: the best obstacle-map checkpoint -> models/export/predictor.{pt2,onnx}
+(dynamic batch), with eager-vs-exported parity recorded in reports/export.json (DVC metrics)
+and the artifacts logged to MLflow."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.export import ExportConfig, export_model, load_checkpoint_module
+from pipeline.io import write_json
+from pipeline.params import build, section
+from pipeline.stages.common import print_summary, stage_params
+from pipeline.stages.train import tracking_uri
+from pipeline.waypoint_table import load_waypoint_arrays
+
+EXPORT_DIR = Path("models/export")
+METRICS_PATH = Path("reports/export.json")
+
+
+@dataclasses.dataclass(frozen=True)
+class ExportStage:
+    variant: str = "obstacle_gradient"
+    parity_nodes: int = 64
+    config: ExportConfig = ExportConfig()
+
+
+def main() -> None:
+    params = stage_params()
+    stage = build(ExportStage, section(params, "export"), "export")
+    ckpt = Path("models") / stage.variant / "best.ckpt"
+    model = load_checkpoint_module(ckpt)
+    maps = np.asarray(load_waypoint_arrays("data/waypoints/val_unseen.parquet")["obstacle_gradient"][: stage.parity_nodes], np.float32)
+    result = export_model(model, EXPORT_DIR, stage.config, real_maps=maps if len(maps) else None)
+    result["checkpoint"] = str(ckpt)
+    write_json(METRICS_PATH, result)
+    import mlflow
+
+    mlflow.set_tracking_uri(tracking_uri())
+    mlflow.set_experiment("waypoint_predictor")
+    with mlflow.start_run(run_name=f"{os.environ.get('DVC_EXP_NAME') or 'workspace'}:export"):
+        mlflow.set_tags({"stage": "export", "dvc_exp_name": os.environ.get("DVC_EXP_NAME", "")})
+        for k, v in _flat(result.get("parity", {}), "parity").items():
+            mlflow.log_metric(k, v)
+        for f in (EXPORT_DIR / "predictor.pt2", EXPORT_DIR / "predictor.onnx", ckpt, METRICS_PATH):
+            mlflow.log_artifact(str(f))
+    print_summary("export", {"pt2": result["pt2_path"], "onnx": result["onnx_path"],
+                             **{k: v for k, v in _flat(result.get("parity", {}), "parity").items()}})
+
+
+def _flat(d: dict, prefix: str) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for k, v in d.items():
+        key = f"{prefix}.{k}"
+        if isinstance(v, dict):
+            out.update(_flat(v, key))
+        elif isinstance(v, (int, float)) and not isinstance(v, bool):
+            out[key] = float(v)
+    return out
+
+
+if __name__ == "__main__":
+    main()

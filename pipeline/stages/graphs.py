@@ -1,0 +1,96 @@
+"""Stage ``graphs``: DC-VLN-style connectivity graphs per split -> data/graphs/<split>.json.
+
+Generated over each scene's navigability model (default), or imported from MP3D
+connectivity files / DC-VLN graphs for real MP3D meshes. Also writes graph statistics beside
+DC-VLN's (same code) to reports/graph_stats.json and one top-down figure per scene.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from pipeline.graph import (GraphConfig, generate_graph, graph_statistics, read_dcvln_graph,
+                            read_dcvln_graphs, read_mp3d_connectivity, write_graphs)
+from pipeline.io import InputError, atomic_path, write_json
+from pipeline.navigability import NavigabilityModel
+from pipeline.params import build, embodiment, section
+from pipeline.scenes.index import scenes_by_split, read_index
+from pipeline.stages.common import derived_seed, global_seed, print_summary, progress, stage_params, timed
+from pipeline.stages.navigability import nav_path
+
+GRAPHS_DIR = Path("data/graphs")
+STATS_PATH = Path("reports/graph_stats.json")
+FIGURES_DIR = Path("reports/figures/topdown")
+
+
+@dataclasses.dataclass(frozen=True)
+class GraphsStage:
+    source: Literal["generate", "mp3d_connectivity", "dcvln"] = "generate"
+    import_dir: str = ""
+    reference_dcvln_dir: str = "../shared/data/dcvln_graphs"
+    figures: bool = True
+    generate: dict = dataclasses.field(default_factory=dict)
+
+
+def _import_graph(stage: GraphsStage, scene_id: str):
+    folder = Path(stage.import_dir)
+    if stage.source == "mp3d_connectivity":
+        return read_mp3d_connectivity(folder / f"{scene_id}_connectivity.json")
+    return read_dcvln_graph(folder / f"{scene_id}.json")
+
+
+def main() -> None:
+    params = stage_params()
+    stage = build(GraphsStage, section(params, "graphs"), "graphs")
+    body = embodiment(params)
+    gen_cfg = build(GraphConfig, {"max_climb": body.max_climb, **stage.generate}, "graphs.generate")
+    seed = global_seed(params)
+    entries = read_index()
+    graphs_by_split: dict[str, dict] = {}
+    areas: dict[str, float] = {}
+    with timed("graphs") as t:
+        for split, split_entries in scenes_by_split(entries).items():
+            graphs = {}
+            for e in progress(split_entries, f"graphs {split}", len(split_entries)):
+                nav = NavigabilityModel.load(nav_path(e.scene_id))
+                areas[e.scene_id] = float(len(nav.navigable_points()) * nav.config.cell_size ** 2)
+                if stage.source == "generate":
+                    rng = np.random.default_rng(derived_seed(seed, "graphs", e.scene_id))
+                    graph = generate_graph(nav, gen_cfg, rng)
+                else:
+                    graph = _import_graph(stage, e.scene_id)
+                if graph.num_nodes == 0:
+                    raise InputError(f"scene {e.scene_id}: the graph has no nodes (navigable area {areas[e.scene_id]:.1f} m^2)")
+                graphs[e.scene_id] = graph
+                if stage.figures:
+                    from pipeline.viz.topdown import plot_topdown
+
+                    plot_topdown(nav, graph, FIGURES_DIR / f"{e.scene_id}.png",
+                                 title=f"{e.scene_id} ({split}): {graph.num_nodes} nodes, {graph.num_edges} edges")
+            graphs_by_split[split] = graphs
+        with atomic_path(GRAPHS_DIR) as tmp:
+            tmp.mkdir(parents=True)
+            for split, graphs in graphs_by_split.items():
+                write_graphs(tmp / f"{split}.json", graphs)
+    stats = {split: graph_statistics(g, {k: areas[k] for k in g}) for split, g in graphs_by_split.items()}
+    stats["all"] = graph_statistics({k: v for g in graphs_by_split.values() for k, v in g.items()}, areas)
+    ref_dir = Path(stage.reference_dcvln_dir)
+    if stage.reference_dcvln_dir and ref_dir.is_dir():
+        stats["reference_dcvln_mp3d"] = graph_statistics(read_dcvln_graphs(ref_dir))
+    else:
+        stats["reference_dcvln_mp3d"] = {"note": f"reference graphs not found at {ref_dir}"}
+    write_json(STATS_PATH, stats)
+    a = stats["all"]
+    print_summary("graphs", {
+        "scenes": len(entries), "nodes": a.get("nodes"), "edges": a.get("edges"),
+        "degree mean": a.get("degree_mean"), "edge length median": a.get("edge_length_median"),
+        "seconds": t["seconds"],
+    })
+
+
+if __name__ == "__main__":
+    main()

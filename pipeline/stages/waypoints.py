@@ -1,0 +1,121 @@
+"""Stage ``waypoints``: DC-VLN ground-truth heatmaps + both obstacle maps -> the waypoint
+table data/waypoints/<split>.parquet; obstacle-map quality -> reports/obstacle_maps.json;
+sample-node figures -> reports/figures/waypoints/."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.graph import read_graphs
+from pipeline.heatmap import DROP_LOW_CONFIDENCE, HeatmapConfig, scene_ground_truth, to_waypoint_record
+from pipeline.io import atomic_path, write_json
+from pipeline.metrics.obstacle_quality import AgreementCounter, reachable_cells, sloped_cells
+from pipeline.navigability import NavigabilityModel
+from pipeline.panorama_store import panorama_path
+from pipeline.params import build, section
+from pipeline.scenes.index import read_index
+from pipeline.scenes.mesh import load_scene, raycasting_scene
+from pipeline.stages.common import derived_seed, global_seed, print_summary, progress, stage_params, timed
+from pipeline.stages.navigability import nav_path
+from pipeline.stages.obstacle_maps import read_obstacle_maps
+from pipeline.waypoint_table import write_waypoint_table
+
+WAYPOINTS_DIR = Path("data/waypoints")
+QUALITY_PATH = Path("reports/obstacle_maps.json")
+FIGURES_DIR = Path("reports/figures/waypoints")
+MAPS = ("gradient", "height")
+
+
+@dataclasses.dataclass(frozen=True)
+class WaypointsStage:
+    heatmap: HeatmapConfig = HeatmapConfig()
+    figure_nodes: int = 4  # sample nodes drawn per split
+    node_heading: float = 0.0  # must match render.node_heading
+
+
+def _scene_records(entry, graph, split: str, stage: WaypointsStage, counters: dict, sample_out: list):
+    nav = NavigabilityModel.load(nav_path(entry.scene_id))
+    maps = read_obstacle_maps(entry.scene_id)
+    mesh = load_scene(entry.folder)
+    rc = raycasting_scene(mesh)
+    kept, dropped = scene_ground_truth(graph, nav.first_collision_distance, stage.node_heading, stage.heatmap)
+    pano = str(panorama_path("data/panoramas", entry.scene_id))
+    order = list(maps)
+    records = []
+    for node_id, gt in kept.items():
+        grad, hgt = maps[node_id]
+        records.append(to_waypoint_record(gt, entry.scene_id, node_id, split, grad, hgt, pano, order.index(node_id)))
+        sloped = sloped_cells(rc, mesh, gt.position, gt.heading)
+        for name, m in zip(MAPS, (grad, hgt)):
+            reach = reachable_cells(m)
+            counters[name]["all"].add(reach, gt.open_mask)
+            counters[name]["stairs_ramps"].add(reach, gt.open_mask, sloped)
+            counters[name]["flat"].add(reach, gt.open_mask, ~sloped)
+        sample_out.append((entry.scene_id, node_id, gt, grad, hgt, nav))
+    return records, dropped
+
+
+def main() -> None:
+    params = stage_params()
+    stage = build(WaypointsStage, section(params, "waypoints"), "waypoints")
+    seed = global_seed(params)
+    entries = {e.scene_id: e for e in read_index()}
+    counters = {m: {k: AgreementCounter() for k in ("all", "stairs_ramps", "flat")} for m in MAPS}
+    report: dict = {"splits": {}}
+    with timed("waypoints") as t, atomic_path(WAYPOINTS_DIR) as tmp:
+        tmp.mkdir(parents=True)
+        for split_file in sorted(Path("data/graphs").glob("*.json")):
+            split = split_file.stem
+            graphs = read_graphs(split_file)
+            samples: list = []
+            dropped_total: dict[str, int] = {}
+
+            def scenes():
+                for scene_id, graph in progress(graphs.items(), f"waypoints {split}", len(graphs)):
+                    recs, dropped = _scene_records(entries[scene_id], graph, split, stage, counters, samples)
+                    for reason in dropped.values():
+                        key = DROP_LOW_CONFIDENCE if reason.startswith(DROP_LOW_CONFIDENCE) else reason
+                        dropped_total[key] = dropped_total.get(key, 0) + 1
+                    yield recs
+
+            rows = write_waypoint_table(tmp / f"{split}.parquet", scenes())
+            report["splits"][split] = {"nodes_kept": rows, "nodes_dropped": dropped_total}
+            _figures(split, samples, stage.figure_nodes, derived_seed(seed, "waypoint-figures", split))
+    report["agreement"] = {m: {k: c.summary() for k, c in groups.items()} for m, groups in counters.items()}
+    report["definition"] = ("Cells reachable by a map (before its first obstacle per row, that cell included) "
+                            "vs DC-VLN's collision-ray open mask; positive class = blocked. "
+                            "stairs_ramps: cells whose floor is a stairs/ramp surface.")
+    write_json(QUALITY_PATH, report)
+    g, h = report["agreement"]["gradient"], report["agreement"]["height"]
+    print_summary("waypoints", {
+        **{f"{s} nodes": v["nodes_kept"] for s, v in report["splits"].items()},
+        "gradient map accuracy (all / stairs+ramps)": f"{g['all']['accuracy']:.3f} / {g['stairs_ramps']['accuracy']:.3f}",
+        "fixed-height accuracy (all / stairs+ramps)": f"{h['all']['accuracy']:.3f} / {h['stairs_ramps']['accuracy']:.3f}",
+        "seconds": t["seconds"],
+    })
+
+
+def _figures(split: str, samples: list, count: int, seed: int) -> None:
+    if not samples or count <= 0:
+        return
+    from pipeline.panorama_store import PanoramaReader
+    from pipeline.viz.heatmap import plot_node_figure, save_figure
+    from pipeline.viz.panorama import save_node_figure
+
+    rng = np.random.default_rng(seed)
+    for i in sorted(rng.choice(len(samples), size=min(count, len(samples)), replace=False)):
+        scene_id, node_id, gt, grad, hgt, nav = samples[i]
+        stem = FIGURES_DIR / f"{split}_{scene_id}_{node_id}"
+        with PanoramaReader(panorama_path("data/panoramas", scene_id)) as reader:
+            j = reader.index(node_id)
+            save_node_figure(f"{stem}_views.png", reader.depth(j), reader.rgb(j),
+                             {"gradient obstacle map": grad, "fixed-height obstacle map": hgt,
+                              "open mask (GT)": gt.open_mask, "target heatmap": gt.target / 10.0})
+        save_figure(plot_node_figure(gt, nav.topdown(), title=f"{split} {scene_id} node {node_id}"), f"{stem}_targets.png")
+
+
+if __name__ == "__main__":
+    main()
