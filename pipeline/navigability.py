@@ -21,9 +21,15 @@ Implementation notes
       down-facing only and at least ``agent_height`` higher; an up-facing face above means the
       gap is the inside of a solid (a wall standing on the floor). This needs consistently
       wound geometry; coincident faces (wall bottom on floor top), which Embree may report
-      only once, are handled by checking both ends of the gap. With ``winding="auto"`` a mesh
-      where this keeps under half the unoriented floors (open or inconsistently wound, like
-      the hospital collision mesh) falls back to ``|n_y|`` floors and headroom only.
+      only once, are handled by checking both ends of the gap. That misses a solid whose top
+      and bottom both coincide with other faces (a wall from floor slab to ceiling slab), so a
+      floor is also rejected when it lies inside a solid: from its cell centre, raised by 0.15,
+      0.45 and 0.75 ``agent_height``, horizontal rays along +-x and +-z are cast, and any
+      first hit within 1 m that is a back face (``n . d > 0`` with the global winding) means
+      inside (from free space the first hit is always a front face of closed solids). With
+      ``winding="auto"`` a mesh where the orientation test keeps under half the unoriented
+      floors (open or inconsistently wound, like the hospital collision mesh) falls back to
+      ``|n_y|`` floors and headroom only, without the inside test.
     * Erosion: a walkable surface is a *boundary* surface when one of its 8 neighbour cells
       has no surface within ``max_climb`` of it (or lies off the grid). Its clearance is the
       distance from its centre to the nearest point of such a cell (``cs/2`` orthogonal,
@@ -57,6 +63,11 @@ DIRS = np.array([[0, 1], [1, 0], [0, -1], [-1, 0], [1, 1], [1, -1], [-1, 1], [-1
 _DIR_LUT = np.full((3, 3), -1, dtype=np.int64)
 _DIR_LUT[DIRS[:, 0] + 1, DIRS[:, 1] + 1] = np.arange(8)
 _MERGE_EPS = 1e-4  # m: hits of one ray closer than this are one surface (shared edges)
+# Heights above a candidate floor, as fractions of agent_height (0.22, 0.67 and 1.12 m for
+# 1.5 m), where horizontal rays test for "inside a solid"; odd values, so that the rays do not
+# graze horizontal faces at round heights. Below agent_height: in the floor's free gap.
+_INSIDE_LIFTS = (0.147, 0.447, 0.747)
+_INSIDE_REACH = 1.0  # m: only back faces this near count (bounds the harm of a stray face)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,16 +107,16 @@ class NavConfig:
 
 
 def _cast_hits(
-    mesh: SceneMesh, xs: np.ndarray, zs: np.ndarray, top: float, nthreads: int
+    scene, normals: np.ndarray, xs: np.ndarray, zs: np.ndarray, top: float, nthreads: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """All hits of downward rays through the cell centres, sorted by (ray, y descending).
 
+    ``scene`` is the mesh's raycasting scene and ``normals`` its (M, 3) face normals.
     Returns ``ray`` (flat cell index ``row*W + col``), ``y`` (m) and ``ny`` (face normal y).
     """
     import open3d as o3d
 
-    scene = raycasting_scene(mesh, nthreads=nthreads)
-    normals_y = mesh.face_normals()[:, 1]
+    normals_y = normals[:, 1]
     gx, gz = np.meshgrid(xs.astype(np.float32), zs.astype(np.float32))
     n = gx.size
     rays_out, y_out, ny_out = [], [], []
@@ -128,10 +139,66 @@ def _cast_hits(
     return ray[order], y[order], ny[order]
 
 
-def _walkable_heights(
-    ray: np.ndarray, y: np.ndarray, ny: np.ndarray, shape: tuple[int, int], config: NavConfig
+def _inside_solid(
+    scene,
+    normals: np.ndarray,
+    sign: float,
+    px: np.ndarray,
+    py: np.ndarray,
+    pz: np.ndarray,
+    lifts: tuple[float, ...],
+    nthreads: int,
 ) -> np.ndarray:
-    """(L, H, W) float32 walkable surface heights (NaN none), layer 0 lowest."""
+    """(N,) bool: floor points ``(px, py, pz)`` lie inside a closed, consistently wound solid.
+
+    From each point raised by each of ``lifts`` (m), 4 horizontal rays (+-x, +-z) are cast. From
+    free space the first hit is always the outside of some solid, a front face; so a ray whose
+    first hit is a back face (``sign * n . d > 0``, ``sign`` the global winding) started inside a
+    solid. The converse fails: inside, a ray may first meet a solid crossing this one or an
+    abutting one whose coincident face Embree reports instead (the procedural houses' walls are
+    two half-walls back to back, windows and furniture sit flush on them), so one back face
+    within ``_INSIDE_REACH`` among all the rays is enough; the reach bounds what a stray open
+    or flipped face can cut out of a floor. One batched cast.
+    """
+    import open3d as o3d
+
+    n = len(px)
+    if n == 0:
+        return np.zeros(0, bool)
+    dirs = np.array([[1, 0, 0], [-1, 0, 0], [0, 0, 1], [0, 0, -1]], np.float32)
+    lift = np.asarray(lifts, np.float32)
+    k = len(lift) * len(dirs)
+    out = np.zeros(n, bool)
+    chunk = max(1, (1 << 21) // k)  # points per cast (bounded memory)
+    for s in range(0, n, chunk):
+        e = min(n, s + chunk)
+        rays = np.empty((e - s, len(lift), len(dirs), 6), np.float32)
+        rays[..., 0] = px[s:e, None, None]
+        rays[..., 1] = (py[s:e, None] + lift)[:, :, None]
+        rays[..., 2] = pz[s:e, None, None]
+        rays[..., 3:] = dirs
+        rays = rays.reshape(-1, 6)
+        res = scene.cast_rays(o3d.core.Tensor(rays), nthreads=nthreads)
+        hit = res["t_hit"].numpy() <= _INSIDE_REACH
+        prim = np.where(hit, res["primitive_ids"].numpy().astype(np.int64), 0)
+        back = hit & (sign * np.einsum("ij,ij->i", normals[prim], rays[:, 3:]) > 1e-3)
+        out[s:e] = back.reshape(e - s, k).any(axis=1)
+    return out
+
+
+def _walkable_heights(
+    ray: np.ndarray,
+    y: np.ndarray,
+    ny: np.ndarray,
+    shape: tuple[int, int],
+    config: NavConfig,
+    inside=None,
+) -> np.ndarray:
+    """(L, H, W) float32 walkable surface heights (NaN none), layer 0 lowest.
+
+    ``inside(ray, y, sign)`` (optional) returns a bool mask of candidate surfaces lying inside
+    a solid (``sign`` the global winding); it is applied only when winding is trusted.
+    """
     h, w = shape
     if len(ray) == 0:
         return np.full((1, h, w), np.nan, np.float32)
@@ -152,10 +219,16 @@ def _walkable_heights(
     gap = np.where(first, np.inf, np.r_[np.inf, y[:-1] - y[1:]])
     loose = ((up | (np.minimum.reduceat(sign * ny, starts) <= -cos_slope))) & (gap >= config.agent_height)
     ok = loose & up & ~down_any & above_ok
-    if config.winding == "ignore" or (config.winding == "auto" and ok.sum() < 0.5 * loose.sum()):
+    oriented = not (config.winding == "ignore" or (config.winding == "auto" and ok.sum() < 0.5 * loose.sum()))
+    if not oriented:
         ok = loose
     if config.require_ceiling:
         ok &= ~first
+    if oriented and inside is not None and ok.any():
+        # Coincident faces reported once (wall top = ceiling bottom, wall bottom = floor top)
+        # hide a solid from the vertical rays; horizontal rays find it.
+        cand = np.flatnonzero(ok)
+        ok[cand[inside(ray[cand], y[cand], sign)]] = False
     ray, y = ray[ok], y[ok]
     if len(ray) == 0:
         return np.full((1, h, w), np.nan, np.float32)
@@ -311,8 +384,16 @@ class NavigabilityModel:
         h = max(1, int(math.ceil((hi[2] - lo[2]) / cs)))
         xs = lo[0] + (np.arange(w) + 0.5) * cs
         zs = lo[2] + (np.arange(h) + 0.5) * cs
-        ray, y, ny = _cast_hits(mesh, xs, zs, hi[1] + 1.0, nthreads)
-        heights = _walkable_heights(ray, y, ny, (h, w), config)
+        scene = raycasting_scene(mesh, nthreads=nthreads)
+        normals = mesh.face_normals()
+        ray, y, ny = _cast_hits(scene, normals, xs, zs, hi[1] + 1.0, nthreads)
+
+        def inside(rid: np.ndarray, yy: np.ndarray, sign: float) -> np.ndarray:
+            px, pz = xs[rid % w].astype(np.float32), zs[rid // w].astype(np.float32)
+            lifts = tuple(f * config.agent_height for f in _INSIDE_LIFTS)
+            return _inside_solid(scene, normals, sign, px, yy.astype(np.float32), pz, lifts, nthreads)
+
+        heights = _walkable_heights(ray, y, ny, (h, w), config, inside)
         nbr = _neighbour_layers(heights, config.max_climb)
         bdist = _boundary_distance(heights, nbr, cs)
         nav = np.nan_to_num(bdist, nan=-1.0) >= config.agent_radius - 1e-6

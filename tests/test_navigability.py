@@ -196,3 +196,51 @@ def test_hospital_two_levels(shared_data) -> None:
     counts, edges = np.histogram(h, bins=np.arange(-3.5, 7.0, 0.5))
     big = edges[:-1][counts > 0.1 * len(h)]  # levels holding > 10 % of the navigable area
     assert len(big) >= 2 and 2.0 < big.max() - big.min() < 4.0
+
+
+def test_floor_to_ceiling_solids_block() -> None:
+    """Regression: a wall (or wardrobe) running from a floor slab to the ceiling slab above
+    hides from the vertical rays (wall bottom = floor top, wall top = ceiling bottom are each
+    reported once), so the floor under it used to count as walkable. Two storeys (floor tops
+    at y = 0 and 3), both split at x in [3, 3.1] by such a wall; the upper one also holds a
+    2 m wardrobe and a floor-to-ceiling one."""
+    b = MeshBuilder()
+    for y0, wall_top in ((0.0, 2.8), (3.0, 6.0)):  # the upper wall pierces the roof slab
+        b.add_box((-0.2, y0 - 0.2, -0.2), (6.2, y0, 6.2), "floor", GREY)
+        b.add_box((-0.2, y0 + 2.8, -0.2), (6.2, y0 + 3.0, 6.2), "ceiling", GREY)
+        for lo, hi in (((-0.2, -0.2), (0.0, 6.2)), ((6.0, -0.2), (6.2, 6.2)), ((0.0, -0.2), (6.0, 0.0)), ((0.0, 6.0), (6.0, 6.2))):
+            b.add_box((lo[0], y0, lo[1]), (hi[0], y0 + 2.8, hi[1]), "wall", GREY)
+        b.add_box((3.0, y0, 0.0), (3.1, wall_top, 6.0), "wall", GREY)
+    b.add_box((4.5, 3.0, 1.0), (5.5, 5.0, 2.0), "wardrobe", GREY)  # 2 m tall, free top
+    b.add_box((4.5, 3.0, 4.0), (5.5, 5.8, 5.0), "wardrobe", GREY)  # up to the ceiling
+    nav = NavigabilityModel.build(b.build(), NavConfig(require_ceiling=True))
+    for y in (0.0, 3.0):
+        inside = np.array([[3.05, y, 1.0], [3.05, y, 3.0], [3.05, y, 5.0]])
+        assert np.isnan(nav.snap(inside)).all() and not nav.is_navigable(inside).any()
+        a, c = np.array([[2.0, y, 3.0], [2.0, y, 0.5]]), np.array([[4.0, y, 3.0], [4.0, y, 0.5]])
+        assert nav.is_navigable(np.concatenate([a, c])).all()
+        assert not nav.segments_traversable(a, c).any()
+        assert math.isinf(nav.geodesic_distance(a[0], c[:1])[0])
+    boxes = np.array([[5.0, 3.0, 1.5], [4.6, 3.0, 1.1], [5.0, 3.0, 4.5], [4.6, 3.0, 4.9]])
+    assert np.isnan(nav.snap(boxes)).all() and not nav.is_navigable(boxes).any()
+    s, e = np.array([[5.0, 3.0, 0.5], [5.0, 3.0, 3.4]]), np.array([[5.0, 3.0, 2.6], [5.0, 3.0, 5.6]])
+    assert nav.is_navigable(np.concatenate([s, e])).all()
+    assert not nav.segments_traversable(s, e).any()
+    assert nav.segments_traversable(np.array([[3.6, 3.0, 3.0]]), np.array([[5.8, 3.0, 3.0]])).all()
+
+
+def test_house_walls_block_on_both_levels() -> None:
+    """Regression on a procedural two-storey house: segments through interior walls are
+    blocked on the upper floor as on the ground floor (both ends navigable)."""
+    from pipeline.scenes.procedural import HouseConfig, generate_house
+
+    mesh, meta = generate_house(2, HouseConfig())
+    nav = NavigabilityModel.build(mesh, NavConfig(require_ceiling=True))
+    # Level 1: the bathroom / hallway wall at z ~ 2.76; level 0: dining / kitchen at x ~ 4.61.
+    s = np.array([[1.53, 3.0, 2.28], [4.18, 0.0, 0.5]])
+    e = np.array([[1.53, 3.0, 3.08], [4.98, 0.0, 0.5]])
+    assert nav.is_navigable(np.concatenate([s, e])).all()
+    assert not nav.segments_traversable(s, e).any()
+    # Inside the level-1 bathroom / office wall (x ~ 4.26): no walkable floor.
+    inside = np.array([[4.26, 3.0, 1.0], [4.26, 3.0, 2.0], [4.61, 0.0, 1.0]])
+    assert np.isnan(nav.snap(inside)).all() and not nav.is_navigable(inside).any()
