@@ -119,7 +119,7 @@ train:
     obstacle: {d_model: 64, heads: 4, ff: 128, dropout: 0.1, layers: 2, rows_per_token: 1, conv_kernel: 5}
     depth: {depth_size: 64, d_model: 64, heads: 4, ff: 128, dropout: 0.3, layers: 2, neighbor: 1, heatmap_offset: 5}
     data: {batch_size: 32, num_workers: 0, rotate: false, depth_size: 64}
-    decode: {k: 5, nms_rows: 5, nms_cols: 7}
+    decode: {k: 5, nms_rows: 5, nms_cols: 7, include_first: true}
   variants:
     obstacle_gradient: {model: obstacle, data: {input: gradient, mask: input}}
     obstacle_height: {model: obstacle, data: {input: height, mask: input}}
@@ -128,7 +128,7 @@ train:
 evaluate:
   figure_nodes: 6
   batch_size: 64
-  decode: {k: 5, nms_rows: 5, nms_cols: 7}
+  decode: {k: 5, nms_rows: 5, nms_cols: 7, include_first: true}
 
 export:
   variant: obstacle_gradient
