@@ -101,7 +101,7 @@ def test_mlflow_runs_logged(tiny_repo):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root, check=True).stdout
     lines = out.strip().splitlines()
     assert int(lines[0]) >= 5  # three trainings, evaluate, export
-    assert "evaluate" in lines[1] and "export" in lines[1]
+    assert {"train", "evaluate", "export"} <= set(eval(lines[1]))
 
 
 def test_second_repro_is_a_noop(tiny_repo):

@@ -124,6 +124,8 @@ def train_predictor(
     trainer.fit(module, datamodule=data)
     metrics = _best_metrics(module.history, config.monitor, config.monitor_mode)
     metrics["train_seconds"] = time.perf_counter() - t0
+    if trainer.is_global_zero:
+        _log_run_artifacts(mlf, metrics, [out / f"{CKPT_BEST}.ckpt", csv_file])
     return {
         "best_ckpt": str(out / f"{CKPT_BEST}.ckpt"),
         "last_ckpt": str(out / f"{CKPT_LAST}.ckpt"),
@@ -131,6 +133,19 @@ def train_predictor(
         "run_id": mlf.run_id,
         "csv": str(csv_file),
     }
+
+
+def _log_run_artifacts(mlf: MLFlowLogger, metrics: dict[str, float], files: list[Path]) -> None:
+    """Best-epoch metrics (prefixed ``best/``), a ``stage=train`` tag and the checkpoint / CSV
+    log as artifacts of the training run."""
+    client, run_id = mlf.experiment, mlf.run_id
+    client.set_tag(run_id, "stage", "train")
+    for k, v in metrics.items():
+        if isinstance(v, (int, float)) and v == v:
+            client.log_metric(run_id, f"best/{k}", float(v))
+    for f in files:
+        if Path(f).is_file():
+            client.log_artifact(run_id, str(f))
 
 
 def main(argv: list[str] | None = None) -> None:
