@@ -63,13 +63,14 @@ graphs:
   reference_dcvln_dir: ../shared/data/dcvln_graphs   # DC-VLN's MP3D graphs, for the statistics report only
   figures: true
   generate:
-    spacing: 1.7
-    spacing_jitter: 0.3
+    spacing: 1.6
+    spacing_jitter: 0.4
     min_clearance: 0.3
     min_edge_length: 0.4
-    max_edge_length: 4.0
-    prune_factor: 1.05
-    target_degree: 3.3
+    max_edge_length: 5.0
+    prune_factor: 1.0
+    target_degree: 3.35        # pooled mean lands ~3.3 (DC-VLN 3.31): sparse scenes stay below it
+    min_degree: 2
 
 render:
   workers: 2
@@ -79,8 +80,12 @@ render:
     rgb: true
 
 obstacle_maps:
-  gradient_threshold: 0.75   # rise per metre of run (0.19 m over one 0.25 m cell)
-  unobserved: free           # chosen by measurement: see docs/obstacle_maps.md
+  gradient_threshold: 0.8    # rise per metre of run (0.2 m = max_climb over one 0.25 m cell)
+  confirm_cells: 2           # a steep first cell after the blind zone is climbed when the next
+  confirm_slope: 0.4         #   2 cells keep rising >= 0.4 m/m like stairs (benchmarks/bench_obstacle_rules.py)
+  blind_gaps: first
+  blind_climb: 0.0
+  unobserved: free           # chosen by measurement: see docs/design.md
   gradient: climb
   run: cell
   max_point_height: 1.5

@@ -15,6 +15,7 @@ degree means are over nodes with at least one edge (DC-VLN only samples those; 3
 from __future__ import annotations
 
 import dataclasses
+import heapq
 import math
 import os
 from pathlib import Path
@@ -390,27 +391,33 @@ class GraphConfig:
         nodes in doorways/stairs may have less).
     clearance_cap: clearances above this count as equal (ties broken at random).
     min_edge_length / max_edge_length: horizontal edge length limits.
-    prune_factor: an edge of length L is removed when two kept shorter edges a-c-b with
-        |ac| + |cb| <= prune_factor * L join its ends (>= 1; larger prunes more).
-    target_degree: while the mean degree 2E/N exceeds this, pruning is repeated with the factor
-        raised by ``prune_step`` up to ``max_prune_factor`` (open halls need stronger pruning
-        than small rooms; 0 disables).
+    prune_factor: an edge of length L is removed unconditionally when two kept shorter edges
+        a-c-b with |ac| + |cb| <= prune_factor * L join its ends (>= 1; 1 removes only exact
+        collinear duplicates; larger prunes more, also in scenes already below the target).
+    target_degree: while a scene's mean degree 2E/N exceeds this, the most redundant edges
+        (smallest detour ratio (|ac| + |cb|) / L, up to ``max_prune_factor``) are removed one
+        by one, stopping at the target (open halls need stronger pruning than small rooms;
+        0 disables). Scenes whose unpruned graph is sparser stay below it, so the pooled mean
+        lands a little under the target (3.35 gives about 3.3 on procedural houses).
+    prune_step: unused (kept so old params files still load).
+    min_degree: pruning never takes a node below this many edges.
     level_gap: nodes whose heights differ by more than this are on different levels.
     max_grade: edge prefilter, |dy| <= max_grade * length + max_climb.
     max_climb: vertical tolerance of the prefilter (the embodiment's step height).
     """
 
     spacing: float = 1.6
-    spacing_jitter: float = 0.3
+    spacing_jitter: float = 0.4
     candidate_step: float = 0.2
     min_clearance: float = 0.3
     clearance_cap: float = 0.8
     min_edge_length: float = 0.4
-    max_edge_length: float = 4.0
-    prune_factor: float = 1.05
-    target_degree: float = 3.3
+    max_edge_length: float = 5.0
+    prune_factor: float = 1.0
+    target_degree: float = 3.35
     prune_step: float = 0.05
     max_prune_factor: float = 1.6
+    min_degree: int = 2
     level_gap: float = 1.0
     max_grade: float = 1.0
     max_climb: float = 0.2
@@ -441,6 +448,8 @@ class GraphConfig:
             raise ValueError(f"prune_factor must be >= 1, got {self.prune_factor}")
         if self.max_prune_factor < self.prune_factor:
             raise ValueError(f"max_prune_factor ({self.max_prune_factor}) must be >= prune_factor ({self.prune_factor})")
+        if self.min_degree < 0:
+            raise ValueError(f"min_degree must be >= 0, got {self.min_degree}")
         if self.target_degree < 0 or not self.prune_step > 0:
             raise ValueError(f"target_degree must be >= 0 and prune_step > 0, got {self.target_degree}, {self.prune_step}")
 
@@ -545,9 +554,18 @@ def _traversable(nav: NavLike, pos: np.ndarray, pairs: np.ndarray) -> np.ndarray
     return np.asarray(nav.segments_traversable(pos[pairs[:, 0]], pos[pairs[:, 1]]), dtype=bool).reshape(len(pairs))
 
 
-def _prune(pos: np.ndarray, edges: np.ndarray, factor: float) -> np.ndarray:
-    """Remove edges (longest first) bypassed by a kept two-hop path of shorter edges with total
-    length <= factor * length. Connectivity is preserved."""
+def _prune(pos: np.ndarray, edges: np.ndarray, cfg: GraphConfig) -> np.ndarray:
+    """Two-hop pruning; connectivity is preserved (an edge goes only while a kept detour of two
+    shorter edges a-c-b joins its ends).
+
+    An edge's detour ratio is ``min (|ac| + |cb|) / |ab|`` over such detours. Pass 1 removes,
+    longest first, every edge with ratio <= ``prune_factor`` (near-collinear duplicates)
+    whose ends both keep at least ``min_degree`` edges.
+    Pass 2, only while the mean degree 2E/N exceeds ``target_degree``, removes the most
+    redundant edge left (smallest ratio, <= ``max_prune_factor``; ties: the shorter first)
+    whose ends both keep at least ``min_degree`` edges, and stops at the target. Ratios only
+    grow as edges go, so a lazy priority queue visits each edge in the exact order.
+    """
     if len(edges) == 0:
         return edges
     d = pos[edges[:, 1]] - pos[edges[:, 0]]
@@ -557,30 +575,51 @@ def _prune(pos: np.ndarray, edges: np.ndarray, factor: float) -> np.ndarray:
         adj.setdefault(a, {})[b] = L
         adj.setdefault(b, {})[a] = L
     removed = np.zeros(len(edges), bool)
-    for k in np.argsort(-length, kind="stable"):
+
+    def ratio(k: int) -> float:
         a, b = int(edges[k, 0]), int(edges[k, 1])
         L = float(length[k])
+        if L <= 0.0:
+            return math.inf
         na, nb = adj[a], adj[b]
         small, big = (na, nb) if len(na) <= len(nb) else (nb, na)
+        best = math.inf
         for c, l1 in small.items():
             l2 = big.get(c)
-            if l2 is not None and c not in (a, b) and l1 < L and l2 < L and l1 + l2 <= factor * L:
-                removed[k] = True
-                del adj[a][b], adj[b][a]
-                break
+            if l2 is not None and c not in (a, b) and l1 < L and l2 < L:
+                best = min(best, (l1 + l2) / L)
+        return best
+
+    def remove(k: int) -> None:
+        a, b = int(edges[k, 0]), int(edges[k, 1])
+        removed[k] = True
+        del adj[a][b], adj[b][a]
+
+    for k in np.argsort(-length, kind="stable").tolist():
+        a, b = int(edges[k, 0]), int(edges[k, 1])
+        if len(adj[a]) > cfg.min_degree and len(adj[b]) > cfg.min_degree and ratio(k) <= cfg.prune_factor:
+            remove(k)
+    n_edges = int((~removed).sum())
+    n_nodes = max(len(pos), 1)
+    if cfg.target_degree <= 0 or 2.0 * n_edges / n_nodes <= cfg.target_degree:
+        return edges[~removed]
+    heap = [(r, float(length[k]), k) for k in np.flatnonzero(~removed).tolist()
+            if (r := ratio(k)) <= cfg.max_prune_factor]
+    heapq.heapify(heap)
+    while heap and 2.0 * n_edges / n_nodes > cfg.target_degree:
+        r, L, k = heapq.heappop(heap)
+        now = ratio(k)
+        if now > cfg.max_prune_factor:
+            continue
+        if now > r:
+            heapq.heappush(heap, (now, L, k))
+            continue
+        a, b = int(edges[k, 0]), int(edges[k, 1])
+        if len(adj[a]) <= cfg.min_degree or len(adj[b]) <= cfg.min_degree:
+            continue  # degrees only fall, so this edge stays for good
+        remove(k)
+        n_edges -= 1
     return edges[~removed]
-
-
-def _adaptive_prune(pos: np.ndarray, edges: np.ndarray, cfg: GraphConfig) -> np.ndarray:
-    """Prune with ``prune_factor``, raising it until the mean degree reaches ``target_degree``."""
-    factor = cfg.prune_factor
-    edges = _prune(pos, edges, factor)
-    while cfg.target_degree > 0 and 2.0 * len(edges) / max(len(pos), 1) > cfg.target_degree:
-        factor = round(factor + cfg.prune_step, 10)
-        if factor > cfg.max_prune_factor + 1e-9:
-            break
-        edges = _prune(pos, edges, factor)
-    return edges
 
 
 def _densify(nav: NavLike, path: np.ndarray, step: float = 0.25) -> np.ndarray:
@@ -747,6 +786,22 @@ def _attach_lonely(nav: NavLike, st: _Builder, cand: _Candidates, cfg: GraphConf
     return failed
 
 
+def _orient(nav: NavLike, pos: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Edges (a < b) written b -> a where only that direction's straight walk passes
+    (``segments_traversable`` is not exactly symmetric on cell boundaries; repair edges are
+    checked in the direction they were built)."""
+    if len(edges) == 0:
+        return edges
+    fwd = _traversable(nav, pos, edges)
+    if fwd.all():
+        return edges
+    out = edges.copy()
+    bad = np.flatnonzero(~fwd)
+    rev = _traversable(nav, pos, edges[bad][:, ::-1])
+    out[bad[rev]] = edges[bad[rev]][:, ::-1]
+    return out
+
+
 def generate_graph(nav: NavLike, config: GraphConfig, rng: np.random.Generator, id_prefix: str = "n") -> Graph:
     """Connectivity graph over a navigability model (deterministic for a given ``rng`` state).
 
@@ -776,7 +831,8 @@ def generate_graph(nav: NavLike, config: GraphConfig, rng: np.random.Generator, 
     pairs = _candidate_pairs(pos, comp, config)
     edges = np.concatenate([pairs[_traversable(nav, pos, pairs)], repair_edges])
     edges = np.unique(np.sort(edges, axis=1), axis=0)
-    edges = _adaptive_prune(pos, edges, config)
+    edges = _prune(pos, edges, config)
+    edges = _orient(nav, pos, edges)
     keep = [i for i in range(len(pos)) if i not in failed]
     width = max(4, len(str(len(keep) - 1)))
     new_id = {old: f"{id_prefix}{k:0{width}d}" for k, old in enumerate(keep)}

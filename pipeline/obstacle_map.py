@@ -24,11 +24,22 @@ Both modes give the same first obstacle per row, hence the same linear reachabil
 flat floor); ``run="gap"`` divides by the real distance to the previous observed cell instead,
 which lets low furniture first seen behind the blind zone pass as a gentle slope.
 
-Defaults chosen by measurement (``benchmarks/bench_render.py`` calibration, 48 nodes in random
-rooms, agreement of :func:`linear_reachability_mask` with an analytic collision-ray open mask):
-climb / run=cell / threshold 0.75 / unobserved=free: 0.950 (stairs-heavy rooms 0.954); fixed
-height 0.946 (0.948); run=gap at best 0.920; unobserved=next 0.88, obstacle 0.59. Known limit:
-stairs starting inside the blind zone (< ~1.2 m) are first seen two risers up and are marked.
+Blind zone: the camera (1.25 m, 90 deg vertical FOV) sees no floor nearer than ~1.25 m, so a
+staircase starting there is first seen two or more risers up and its first observed cell looks
+like a wall. With ``confirm_cells = n > 0`` such a cell (preceded by unobserved cells only, or by
+any gap with ``blind_gaps="all"``) is climbed anyway when the next n cells are observed and keep
+climbing like a stair or ramp (each one-cell rise within [-0.05 m, threshold * 0.25 m], at least
+``confirm_slope`` on average); a flat top (bed, box, table) or a wall does not confirm and stays
+an obstacle. ``blind_climb`` (extra rise allowed per hidden cell) is the simpler alternative;
+it lets furniture first seen behind the blind zone pass and measures worse.
+
+Defaults chosen by measurement on the pipeline's panoramas (``benchmarks/bench_obstacle_rules.py``,
+all 873 train nodes, reachability accuracy vs the ground-truth open mask, all / stairs+ramps):
+climb / cell / threshold 0.8 / confirm 2 x 0.4: 0.9213 / 0.870 (val_unseen 0.9235 / 0.861);
+previous default (threshold 0.75, no confirmation) 0.9211 / 0.856 (val 0.9228 / 0.826); fixed
+height 0.9207 / 0.847 (val 0.9221 / 0.818); run=gap 0.894 / 0.802; blind_climb 0.2 0.897 / 0.831;
+robust per-cell quantiles instead of the maximum do not help. Older synthetic calibration
+(``benchmarks/bench_render.py``): unobserved=next 0.88, obstacle 0.59 vs free 0.95.
 Unobserved cells (no points: the ~1.25 m blind zone below the camera, occlusion shadows) do not
 take part in the gradient and get their state from ``config.unobserved``:
 
@@ -67,10 +78,14 @@ CELL_CENTRES = DISTANCE_BIN * (np.arange(NUM_DISTANCES) + 1.5)  # metres from th
 class ObstacleConfig:
     """Obstacle-map settings (metres; gradient in metres of rise per metre of run)."""
 
-    gradient_threshold: float = 0.75  # rise/run; x 0.25 m cell = 0.19 m ~ max_climb; stairs 0.68
+    gradient_threshold: float = 0.8  # rise/run; x 0.25 m cell = 0.2 m = max_climb; stairs <= 0.73
     unobserved: UnobservedRule = "free"
     gradient: GradientMode = "climb"
     run: Literal["gap", "cell"] = "cell"  # climb mode: run across unobserved cells (see climb_gradient)
+    blind_climb: float = 0.0  # climb mode: extra rise (m) allowed per unobserved cell before an observed one
+    blind_gaps: Literal["first", "all"] = "first"  # blind rules for the blind zone only, or every gap
+    confirm_cells: int = 2  # climb mode: a steep cell after a gap is climbed if the next n cells confirm a slope
+    confirm_slope: float = 0.4  # ... rising by at least this gradient on average (a flat top is an obstacle)
     max_point_height: float = 1.5  # agent height: points above it never block
     height_min: float = 0.25  # fixed-height baseline band, above the foot
     height_max: float = 1.5
@@ -85,6 +100,14 @@ class ObstacleConfig:
             raise ValueError(f"pixel_stride must be >= 1, got {self.pixel_stride}")
         if self.gradient not in ("climb", "consecutive"):
             raise ValueError(f"gradient must be climb|consecutive, got {self.gradient!r}")
+        if self.blind_climb < 0:
+            raise ValueError(f"blind_climb must be >= 0, got {self.blind_climb}")
+        if self.confirm_cells < 0:
+            raise ValueError(f"confirm_cells must be >= 0, got {self.confirm_cells}")
+        if self.blind_gaps not in ("first", "all"):
+            raise ValueError(f"blind_gaps must be first|all, got {self.blind_gaps!r}")
+        if self.run not in ("gap", "cell"):
+            raise ValueError(f"run must be gap|cell, got {self.run!r}")
         if self.unobserved not in ("free", "obstacle", "next", "previous"):
             raise ValueError(f"unobserved must be free|obstacle|next|previous, got {self.unobserved!r}")
 
@@ -207,7 +230,15 @@ def fill_unobserved(state: np.ndarray, observed: np.ndarray, rule: UnobservedRul
     return out.astype(np.uint8)
 
 
-def climb_gradient(heights: np.ndarray, threshold: float, run: str = "gap") -> tuple[np.ndarray, np.ndarray]:
+def climb_gradient(
+    heights: np.ndarray,
+    threshold: float,
+    run: str = "gap",
+    blind_climb: float = 0.0,
+    blind_gaps: str = "first",
+    confirm_cells: int = 0,
+    confirm_slope: float = 0.3,
+) -> tuple[np.ndarray, np.ndarray]:
     """Climbing variant of :func:`radial_gradient`: the rise is measured from the height of the
     last *traversable* observed cell (or the foot), the run from the previous observed cell.
 
@@ -217,31 +248,62 @@ def climb_gradient(heights: np.ndarray, threshold: float, run: str = "gap") -> t
     ``run="cell"`` divides by one cell (0.25 m) even across unobserved cells (they count as
     flat floor at the reference height); ``run="gap"`` divides by the distance from the
     previous observed cell (or the foot).
+
+    Blind-zone allowance: an observed cell preceded by ``n`` unobserved cells (since the
+    previous observed cell or the foot) is steep only when its rise exceeds
+    ``threshold * run + blind_climb * n``: the hidden cells may each hold a step of up to
+    ``blind_climb`` metres (a staircase that starts inside the ~1.25 m blind zone below the
+    camera is first seen two or more risers up). ``blind_gaps="first"`` applies this only to the
+    gap before the first observed cell of a row (the blind zone), ``"all"`` to every gap
+    (occlusion shadows too). The returned gradient is the plain ``rise / run``.
     """
     h = np.asarray(heights, np.float64)
     rows = h.shape[0]
     ref_h = np.zeros(rows)
     prev_x = np.zeros(rows)
+    gap = np.zeros(rows)  # unobserved cells since the previous observed cell (or the foot)
+    seen = np.zeros(rows, bool)  # an observed cell precedes d in the row
     grad = np.full(h.shape, np.nan)
     steep = np.zeros(h.shape, bool)
     for d in range(NUM_DISTANCES):
         obs = np.isfinite(h[:, d])
         dx = DISTANCE_BIN if run == "cell" else CELL_CENTRES[d] - prev_x
-        g = (np.nan_to_num(h[:, d]) - ref_h) / dx
-        s = obs & (g > threshold)
+        rise = np.nan_to_num(h[:, d]) - ref_h
+        g = rise / dx
+        allowed = threshold * dx
+        after_gap = (gap > 0) if blind_gaps == "all" else (gap > 0) & ~seen
+        if blind_climb > 0:
+            allowed = allowed + blind_climb * np.where(after_gap, gap, 0.0)
+        s = obs & (rise > allowed)
+        if confirm_cells > 0 and d + confirm_cells < NUM_DISTANCES:
+            s &= ~(after_gap & _confirmed_slope(h[:, d : d + confirm_cells + 1], threshold, confirm_slope))
         grad[obs, d] = g[obs]
         steep[:, d] = s
         climb = obs & ~s
         ref_h = np.where(climb, h[:, d], ref_h)
         prev_x = np.where(obs, CELL_CENTRES[d], prev_x)
+        gap = np.where(obs, 0.0, gap + 1.0)
+        seen |= obs
     return grad, steep
+
+
+def _confirmed_slope(window: np.ndarray, threshold: float, min_slope: float, tolerance: float = 0.05) -> np.ndarray:
+    """(R,) bool: the cells of ``window`` (R, 1 + n) are all observed and climb like a stair or
+    ramp: every one-cell rise in [-tolerance, threshold * 0.25] and the total rise at least
+    ``min_slope * 0.25 * n`` (a flat top, a wall or an unobserved cell does not confirm)."""
+    steps = np.diff(window, axis=1)
+    n = window.shape[1] - 1
+    with np.errstate(invalid="ignore"):
+        ok = np.all((steps >= -tolerance) & (steps <= threshold * DISTANCE_BIN), axis=1)
+        return ok & (window[:, -1] - window[:, 0] >= min_slope * DISTANCE_BIN * n)
 
 
 def gradient_map(heights: np.ndarray, config: ObstacleConfig = ObstacleConfig()) -> np.ndarray:
     """uint8 (120, 12): 1 where the radial gradient (``config.gradient``) exceeds the threshold."""
     observed = np.isfinite(heights)
     if config.gradient == "climb":
-        _, steep = climb_gradient(heights, config.gradient_threshold, config.run)
+        _, steep = climb_gradient(heights, config.gradient_threshold, config.run, config.blind_climb,
+                                  config.blind_gaps, config.confirm_cells, config.confirm_slope)
     else:
         with np.errstate(invalid="ignore"):
             steep = radial_gradient(heights) > config.gradient_threshold

@@ -363,3 +363,26 @@ def test_topdown_figure(tmp_path: Path) -> None:
     out = tmp_path / "fig" / "scene.png"
     plot_topdown(nav, g, out, "two rooms")
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_pruning_stops_at_target_degree_and_keeps_low_degree_nodes() -> None:
+    from pipeline.graph import _prune
+
+    # 5 x 5 grid, 1 m apart, with all pairs up to 2.3 m: dense, many two-hop detours.
+    xs, zs = np.meshgrid(np.arange(5.0), np.arange(5.0))
+    pos = np.stack([xs.ravel(), np.zeros(25), zs.ravel()], 1)
+    pairs = np.array([(i, j) for i in range(25) for j in range(i + 1, 25)
+                      if np.hypot(*(pos[j] - pos[i])[[0, 2]]) <= 2.3])
+    n = len(pos)
+    for target in (5.0, 3.3):
+        cfg = GraphConfig(prune_factor=1.0, target_degree=target, max_prune_factor=1.6)
+        kept = _prune(pos, pairs, cfg)
+        mean = 2.0 * len(kept) / n
+        assert target - 2.0 / n < mean <= target + 1e-9
+        assert len(Graph({str(i): p for i, p in enumerate(pos)},
+                         [(str(a), str(b)) for a, b in kept]).connected_components()) == 1
+        assert np.bincount(kept.ravel(), minlength=n).min() >= cfg.min_degree
+    # below the target nothing but exact collinear duplicates goes
+    sparse = GraphConfig(prune_factor=1.0, target_degree=100.0)
+    assert len(_prune(pos, pairs, sparse)) == len(pairs) - sum(
+        1 for a, b in pairs if np.hypot(*(pos[b] - pos[a])[[0, 2]]) in (2.0,))

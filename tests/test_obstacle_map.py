@@ -86,3 +86,44 @@ def test_points_agree_with_cells() -> None:
     ang, rng_m, hgt = agent_frame_points(d, k, 1.25)
     heights, _ = cell_max_heights(d, k, 1.25, ObstacleConfig(max_point_height=10.0))
     assert np.nanmax(heights) == pytest.approx(hgt[(rng_m >= 0.25) & (rng_m < 3.25)].max(), abs=1e-5)
+
+
+def near_start_scene():
+    """+x: a staircase (rise 0.17, run 0.28) starting 0.6 m from the node, inside the blind zone;
+    -x: a 0.5 m high box whose front face is 0.6 m from the node."""
+    b = MeshBuilder()
+    b.add_box((-6, -0.1, -6), (6, 0, 6), "floor", (180, 180, 180))
+    b.add_stairs((0.6, 0, -0.6), 0, 1.2, 0.17, 0.28, 8)
+    b.add_box((-1.6, 0, -0.6), (-0.6, 0.5, 0.6), "box", (120, 80, 40))
+    return b.build()
+
+
+def test_stairs_starting_in_blind_zone() -> None:
+    e = small_embodiment(size=128)
+    r = PanoramaRenderer(near_start_scene(), e, RenderConfig(rgb=False, nthreads=1))
+    depth = r.render_depth(np.zeros(3), 0.0)
+    heights, _ = cell_max_heights(depth, r.intrinsics, e.camera_height)
+    assert not np.isfinite(heights[STAIRS, :2]).any()  # the first riser lies in the blind zone
+    grad, height = obstacle_maps(depth, r.intrinsics, e.camera_height, ObstacleConfig())
+    assert not grad[near(STAIRS)].any()  # confirmed climbable slope: not an obstacle
+    assert grad[near(TABLE), :4].any(axis=1).all()  # the box (a flat top) is
+    assert height[near(STAIRS)].any(axis=1).all() and height[near(TABLE)].any(axis=1).all()
+    # the previous rule (one-cell run, no confirmation) marks the stairs as a wall
+    old = obstacle_maps(depth, r.intrinsics, e.camera_height, ObstacleConfig(gradient_threshold=0.75, confirm_cells=0))[0]
+    assert old[near(STAIRS)].any(axis=1).all() and old[near(TABLE), :4].any(axis=1).all()
+
+
+def test_confirmed_slope_rule() -> None:
+    from pipeline.obstacle_map import climb_gradient
+
+    nan = np.nan
+    stairs = [nan, nan, 0.34, 0.51, 0.68, 0.85, 1.02, 1.19, 1.36, nan, nan, nan]
+    box = [nan, nan, 0.5, 0.5, 0.5, 0.5, nan, 0.0, 0.0, 0.0, 0.0, 0.0]
+    wall = [nan, nan, 0.6, 1.2, nan, nan, nan, nan, nan, nan, nan, nan]
+    h = np.array([stairs, box, wall])
+    _, steep = climb_gradient(h, 0.8, "cell", confirm_cells=2, confirm_slope=0.4)
+    assert not steep[0].any() and steep[1, 2] and steep[2, 2]
+    _, steep0 = climb_gradient(h, 0.8, "cell")
+    assert steep0[:, 2].all()
+    with pytest.raises(ValueError):
+        ObstacleConfig(confirm_cells=-1).validate()

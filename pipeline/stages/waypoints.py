@@ -113,7 +113,7 @@ def _figures(split: str, samples: list, count: int, seed: int) -> None:
             j = reader.index(node_id)
             save_node_figure(f"{stem}_views.png", reader.depth(j), reader.rgb(j),
                              {"gradient obstacle map": grad, "fixed-height obstacle map": hgt,
-                              "open mask (GT)": gt.open_mask, "target heatmap": gt.target / 10.0})
+                              "GT blocked (1 - open mask)": 1 - gt.open_mask, "target heatmap": gt.target / 10.0})
         save_figure(plot_node_figure(gt, nav.topdown(), title=f"{split} {scene_id} node {node_id}"), f"{stem}_targets.png")
 
 
