@@ -1,16 +1,24 @@
-"""Benchmark and calibrate render + obstacle maps; writes ``reports/benchmarks/render.json``.
+"""Benchmark (and optionally calibrate) render + obstacle maps; writes ``reports/benchmarks/render.json``.
 
-Measures (one run, after a warm-up; shared 2-core machine, so treat numbers as rough):
-* nodes/s of render (depth + RGB) + obstacle maps + store write, against the bare Open3D
-  ``cast_rays`` time for the same rays on the same mesh (our overhead on top of ray casting);
+Scenes are the default procedural houses (``generate_house(seed, HouseConfig())``), nodes a
+random sample of their navigable points (``NavigabilityModel.build(mesh, NavConfig(
+require_ceiling=True))`` with the r2r_ce agent), rendered at heading 0 like the render stage,
+with the r2r_ce embodiment (256x256 depth, 224x224 RGB, HFOV 90, camera 1.25 m).
+
+Measures (one run, after a warm-up; shared 2-core machine, so compare numbers of one run only):
+* per node: the bare Open3D ``cast_rays`` time for the renderer's depth + RGB rays (identical
+  ray arrays, same ``RaycastingScene``), ``render`` (depth + RGB), ``obstacle_maps`` and the store
+  write; overhead ratios (render + maps) / cast - 1, also including the write; nodes/s;
 * peak memory while processing a scene (tracemalloc for Python allocations, ru_maxrss);
-* cost vs triangles per mesh and vs nodes per scene (BVH build amortisation);
-* scene-level process-pool scaling (``--workers``);
+* cost vs triangles (``clutter_density`` 0, 1, 3) and vs nodes per scene (setup amortisation);
+* ``workers`` scaling over scenes with the render stage's scheme (ProcessPoolExecutor(workers),
+  ``nthreads = cores // workers``);
 * store codecs (zstd / lz4 / none): write time and bytes per node;
-* calibration of the obstacle-map rules (unobserved-cell rule, gradient threshold, reachability
-  variant) against an analytic ground-truth open mask on random synthetic rooms.
+* with ``--calibrate``: calibration of the obstacle-map rules (unobserved-cell rule, gradient
+  threshold, reachability variant) against an analytic ground-truth open mask on random
+  synthetic rooms (about a minute more).
 
-Usage: ``python -m benchmarks.bench_render [--workers 2] [--out reports/benchmarks/render.json]``
+Usage: ``python -m benchmarks.bench_render [--workers 2] [--calibrate] [--quick] [--out reports/benchmarks/render.json]``
 """
 
 from __future__ import annotations
@@ -29,61 +37,40 @@ import numpy as np
 
 from pipeline.conventions import NUM_ANGLES, NUM_DISTANCES, ANGLE_BIN, heading_to_direction
 from pipeline.io import write_json
-from pipeline.obstacle_map import ObstacleConfig, linear_reachability_mask, obstacle_maps, cell_max_heights, climb_gradient, radial_gradient, fill_unobserved
+from pipeline.obstacle_map import linear_reachability_mask, obstacle_maps, cell_max_heights, climb_gradient, radial_gradient, fill_unobserved
 from pipeline.panorama_store import PanoramaWriter
+from pipeline.navigability import NavConfig, NavigabilityModel
 from pipeline.params import Embodiment
-from pipeline.render import PanoramaRenderer, RenderConfig
+from pipeline.render import PanoramaRenderer, RenderConfig, _RayBundle
 from pipeline.scenes.builder import MeshBuilder
 from pipeline.scenes.mesh import SceneMesh
+from pipeline.scenes.procedural import HouseConfig, generate_house
 
 R2R = Embodiment(
     name="r2r_ce", agent_height=1.5, agent_radius=0.1, camera_height=1.25, hfov=90.0, depth_width=256,
     depth_height=256, min_depth=0.0, max_depth=10.0, rgb_width=224, rgb_height=224, turn_angle=15.0,
     forward_step=0.25, allow_sliding=True,
-)
+)  # params.yaml embodiment.presets.r2r_ce
+HEADING = 0.0  # render.node_heading
 
 
 # ----------------------------------------------------------------------------- scenes
 
 
-def builder_house(seed: int, clutter_sides: int = 12, rooms: int = 3) -> tuple[SceneMesh, list[tuple]]:
-    """Fallback house: a row of ``rooms`` 5x5 m rooms with door gaps, ceiling, furniture,
-    stairs and a ramp. ``clutter_sides`` sets the polygon count of round clutter (triangles).
-    Returns the mesh and the furniture footprints (x0, z0, x1, z1) for node sampling."""
+def default_scene(seed: int, clutter_density: float = 1.0, n_nodes: int = 8) -> tuple[SceneMesh, np.ndarray, dict]:
+    """A default procedural house and ``n_nodes`` random navigable foot positions (N, 3)."""
+    t0 = time.perf_counter()
+    mesh, _ = generate_house(seed, HouseConfig(clutter_density=clutter_density))
+    t1 = time.perf_counter()
+    e = R2R
+    nav = NavigabilityModel.build(mesh, NavConfig(agent_height=e.agent_height, agent_radius=e.agent_radius,
+                                                  max_climb=e.max_climb, max_slope=e.max_slope, require_ceiling=True))
+    pts = nav.navigable_points()
     rng = np.random.default_rng(seed)
-    b = MeshBuilder()
-    size, wall, height = 5.0, 0.12, 2.6
-    foot: list[tuple] = []
-    b.add_box((-0.5, -0.1, -0.5), (rooms * size + 0.5, 0.0, size + 0.5), "floor", (170, 160, 150))
-    b.add_box((-0.5, height, -0.5), (rooms * size + 0.5, height + 0.1, size + 0.5), "ceiling", (240, 240, 240))
-    for z in (0.0, size):
-        b.add_box((0, 0, z - wall), (rooms * size, height, z), "wall", (220, 220, 210))
-    for k in range(rooms + 1):
-        x = k * size
-        if 0 < k < rooms:  # interior wall with a 1 m door
-            b.add_box((x - wall / 2, 0, 0), (x + wall / 2, height, 2.0), "wall", (210, 215, 220))
-            b.add_box((x - wall / 2, 0, 3.0), (x + wall / 2, height, size), "wall", (210, 215, 220))
-        else:
-            b.add_box((x - wall, 0, 0), (x, height, size), "wall", (220, 220, 210))
-        foot.append((x - 0.2, 0, x + 0.2, size))
-    for k in range(rooms):
-        x0 = k * size
-        tx, tz = x0 + rng.uniform(1.0, 3.0), rng.uniform(1.0, 3.0)
-        b.add_box((tx, 0.72, tz), (tx + 1.2, 0.76, tz + 0.8), "table", (130, 90, 50))
-        for lx in (tx + 0.02, tx + 1.14):
-            for lz in (tz + 0.02, tz + 0.74):
-                b.add_box((lx, 0, lz), (lx + 0.04, 0.72, lz + 0.04), "table", (130, 90, 50))
-        foot.append((tx, tz, tx + 1.2, tz + 0.8))
-        for _ in range(3):
-            cx, cz = x0 + rng.uniform(0.5, 4.5), rng.uniform(0.5, 4.5)
-            rad = rng.uniform(0.15, 0.35)
-            b.add_prism((cx, cz), rad, 0.0, rng.uniform(0.4, 1.2), "clutter", (90, 140, 90), sides=clutter_sides)
-            foot.append((cx - rad, cz - rad, cx + rad, cz + rad))
-    b.add_stairs((0.3, 0.0, 3.6), 0, 1.0, 0.17, 0.28, 8)
-    foot.append((0.3, 3.6, 0.3 + 8 * 0.28, 4.6))
-    b.add_ramp((size + 3.5, 0.0, 0.3), 1, 1.0, 3.0, 0.4)
-    foot.append((size + 3.5, 0.3, size + 4.5, 3.3))
-    return b.build(), foot
+    nodes = pts[rng.choice(len(pts), size=min(n_nodes, len(pts)), replace=False)]
+    return mesh, np.asarray(nodes, np.float64), {"generate_s": t1 - t0, "navigability_s": time.perf_counter() - t1,
+                                                 "navigable_m2": round(len(pts) * 0.05 ** 2, 1)}
+
 
 
 def calibration_room(seed: int, stairs_only: bool = False) -> tuple[SceneMesh, list[tuple], tuple[float, float]]:
@@ -235,55 +222,71 @@ def calibrate(scenes: int = 6, nodes: int = 8, stairs_only: bool = False) -> dic
 
 
 def process_scene(args: tuple) -> dict:
-    """Render + obstacle maps + store write for one builder house; returns timings (s)."""
-    seed, n_nodes, clutter_sides, nthreads, out_dir, codec = args
-    t_start = time.perf_counter()
-    mesh, foot = builder_house(seed, clutter_sides)
-    rend = PanoramaRenderer(mesh, R2R, RenderConfig(nthreads=nthreads))
-    rng = np.random.default_rng(seed)
-    nodes = sample_nodes(rng, foot, (15.0, 5.0), n_nodes)
-    t_build = time.perf_counter()
-    rend.render(*nodes[0])  # BVH commit + warm-up, counted in setup
-    t_setup = time.perf_counter() - t_start
-    t = {"cast": 0.0, "render": 0.0, "maps": 0.0, "write": 0.0}
-    path = Path(out_dir) / f"house_{seed}.arrow"
+    """Bare cast + render + obstacle maps + store write for one scene's nodes; returns timings (s).
+
+    The bare cast uses the benchmark's own copies of the renderer's ray bundles (bit-identical
+    rays, poses set outside the timed region); ``render`` then sets its own poses as in the stage.
+    ``bare_cast=False`` runs only what the render stage does (render + write; maps optional)."""
+    mesh, nodes, nthreads, out_dir, codec, bare_cast, maps = args
+    import open3d as o3d
+
     e = R2R
-    with PanoramaWriter(path, f"house_{seed}", (12, e.depth_height, e.depth_width), (12, e.rgb_height, e.rgb_width, 3), codec=codec) as w:
-        for i, (pos, hd) in enumerate(nodes):
-            a = time.perf_counter()
-            rend.cast(rend.depth_rays.set_pose(rend.camera_origin(pos), hd))
-            rend.cast(rend.rgb_rays.set_pose(rend.camera_origin(pos), hd))
+    t_start = time.perf_counter()
+    rend = PanoramaRenderer(mesh, e, RenderConfig(nthreads=nthreads))
+    rend.render(nodes[0], HEADING)  # BVH commit + warm-up, counted in setup
+    t_setup = time.perf_counter() - t_start
+    bundles = [_RayBundle(e.depth_width, e.depth_height, e.hfov), _RayBundle(e.rgb_width, e.rgb_height, e.hfov)]
+    t = {"cast": 0.0, "render": 0.0, "maps": 0.0, "write": 0.0}
+    path = Path(out_dir) / f"scene_{os.getpid()}_{time.monotonic_ns()}.arrow"
+    with PanoramaWriter(path, "bench", (12, e.depth_height, e.depth_width), (12, e.rgb_height, e.rgb_width, 3), codec=codec) as w:
+        for i, pos in enumerate(nodes):
+            if bare_cast:
+                tensors = [o3d.core.Tensor.from_numpy(b.set_pose(rend.camera_origin(pos), HEADING)) for b in bundles]
+                a = time.perf_counter()
+                for tensor in tensors:
+                    rend.scene.cast_rays(tensor, nthreads=nthreads)
+                t["cast"] += time.perf_counter() - a
             b = time.perf_counter()
-            pano = rend.render(pos, hd)
+            pano = rend.render(pos, HEADING)
             c = time.perf_counter()
-            obstacle_maps(pano.depth, rend.intrinsics, e.camera_height)
+            if maps:
+                obstacle_maps(pano.depth, rend.intrinsics, e.camera_height)
             d = time.perf_counter()
-            w.add(str(i), pos, hd, pano.depth, pano.rgb)
+            w.add(str(i), pos, HEADING, pano.depth, pano.rgb)
             f = time.perf_counter()
-            t["cast"] += b - a
             t["render"] += c - b
             t["maps"] += d - c
             t["write"] += f - d
-    return {"seed": seed, "nodes": n_nodes, "triangles": mesh.num_faces, "setup_s": t_setup,
-            "build_mesh_s": t_build - t_start, "bytes": path.stat().st_size, **{k + "_s": v for k, v in t.items()},
-            "wall_s": time.perf_counter() - t_start}
+    size = path.stat().st_size
+    path.unlink()
+    return {"nodes": len(nodes), "triangles": mesh.num_faces, "setup_s": t_setup, "bytes": size,
+            **{k + "_s": v for k, v in t.items()}, "wall_s": time.perf_counter() - t_start}
 
 
 def summarise(r: dict) -> dict:
     n = r["nodes"]
     ours = r["render_s"] + r["maps_s"]
-    return {
-        "triangles": r["triangles"], "nodes": n,
-        "cast_ms_per_node": round(1e3 * r["cast_s"] / n, 1),
+    out = {"triangles": r["triangles"], "nodes": n}
+    if r["cast_s"] > 0:
+        out["cast_ms_per_node"] = round(1e3 * r["cast_s"] / n, 1)
+    out.update({
         "render_ms_per_node": round(1e3 * r["render_s"] / n, 1),
-        "maps_ms_per_node": round(1e3 * r["maps_s"] / n, 2),
+        "maps_ms_per_node": round(1e3 * r["maps_s"] / n, 1),
         "write_ms_per_node": round(1e3 * r["write_s"] / n, 1),
-        "overhead_over_cast": round(ours / r["cast_s"] - 1.0, 3),
-        "overhead_incl_write": round((ours + r["write_s"]) / r["cast_s"] - 1.0, 3),
+    })
+    if r["cast_s"] > 0:
+        out["overhead_render_over_cast"] = round(r["render_s"] / r["cast_s"] - 1.0, 3)
+        out["overhead_over_cast"] = round(ours / r["cast_s"] - 1.0, 3)
+        out["overhead_incl_write"] = round((ours + r["write_s"]) / r["cast_s"] - 1.0, 3)
+        out["nodes_per_s_bare_cast"] = round(n / r["cast_s"], 2)
+    out.update({
         "nodes_per_s_render_maps": round(n / ours, 2),
         "nodes_per_s_incl_write": round(n / (ours + r["write_s"]), 2),
-        "setup_s": round(r["setup_s"], 3), "kb_per_node": round(r["bytes"] / n / 1024, 1),
-    }
+        "setup_s": round(r["setup_s"], 3),
+        "wall_ms_per_node_incl_setup": round(1e3 * r["wall_s"] / n, 1),
+        "kb_per_node": round(r["bytes"] / n / 1024, 1),
+    })
+    return out
 
 
 def main() -> None:
@@ -291,27 +294,43 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default="reports/benchmarks/render.json")
     ap.add_argument("--quick", action="store_true", help="tiny run for smoke testing")
+    ap.add_argument("--calibrate", action="store_true", help="also run the obstacle-map rule calibration")
     args = ap.parse_args()
     q = args.quick
-    report: dict = {"cpu_count": os.cpu_count(), "embodiment": R2R.name,
+    cores = os.cpu_count() or 1
+    report: dict = {"cpu_count": cores, "embodiment": R2R.name, "heading": HEADING,
                     "depth": [R2R.depth_height, R2R.depth_width], "rgb": [R2R.rgb_height, R2R.rgb_width],
-                    "note": "one run on a shared 2-core machine; rough"}
+                    "scenes": "generate_house(seed, HouseConfig(clutter_density)); nodes = random navigable points",
+                    "note": "one run on a shared 2-core machine; compare numbers within this file only"}
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        tracemalloc.start()
-        main_run = process_scene((0, 2 if q else 16, 12, 0, tmp, "zstd"))
+        mesh, nodes, info = default_scene(0, 1.0, 3 if q else 16)
+        process_scene((mesh, nodes[:1], 0, tmp, "zstd", False, True))  # warm-up (imports, codec, caches)
+        main_run = process_scene((mesh, nodes, 0, tmp, "zstd", True, True))
+        report["main"] = {**summarise(main_run), **{k: round(v, 3) for k, v in info.items()}}
+        tracemalloc.start()  # separate pass: tracemalloc slows allocation-heavy code
+        process_scene((mesh, nodes[:4], 0, tmp, "zstd", False, True))
         _, peak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
-        report["main"] = summarise(main_run)
-        report["memory"] = {"tracemalloc_peak_mb": round(peak / 2**20, 1),
-                            "ru_maxrss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)}
-        report["vs_triangles"] = [summarise(process_scene((1, 2 if q else 6, sides, 0, tmp, "zstd"))) for sides in (12, 200, 2000)]
-        report["vs_nodes"] = [summarise(process_scene((2, n, 12, 0, tmp, "zstd"))) for n in ((1, 2) if q else (2, 8, 16))]
-        report["codecs"] = {c or "none": summarise(process_scene((3, 2 if q else 6, 12, 0, tmp, c))) for c in ("zstd", "lz4", None)}
+        report["memory"] = {"scene": "main (render + maps + write, 4 nodes)", "tracemalloc_peak_mb": round(peak / 2**20, 1),
+                            "ru_maxrss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+                            "note": "tracemalloc: Python/numpy allocations during the scene (not Open3D's BVH); "
+                                    "ru_maxrss: whole benchmark process so far, navigability build included"}
+        report["vs_triangles"] = []
+        for density in (0.0, 1.0, 3.0):
+            m, nd, inf = default_scene(1, density, 2 if q else 8)
+            report["vs_triangles"].append({"clutter_density": density, **summarise(process_scene((m, nd, 0, tmp, "zstd", True, True))),
+                                           "navigability_s": round(inf["navigability_s"], 2)})
+        m, nd, _ = default_scene(2, 1.0, 4 if q else 24)
+        report["vs_nodes"] = [summarise(process_scene((m, nd[:n], 0, tmp, "zstd", True, True))) for n in ((1, 4) if q else (2, 8, 24))]
+        m, nd, _ = default_scene(3, 1.0, 2 if q else 4)
+        report["codecs"] = {c or "none": summarise(process_scene((m, nd, 0, tmp, c, False, False))) for c in ("zstd", "lz4", None)}
         jobs = 2 if q else 4
+        scenes = [default_scene(10 + s, 1.0, 2 if q else 6)[:2] for s in range(jobs)]
         scaling = {}
-        for workers, nthreads in ((1, 0), (args.workers, 1)):
-            specs = [(10 + s, 2 if q else 6, 12, nthreads, tmp, "zstd") for s in range(jobs)]
+        for workers in sorted({1, args.workers}):
+            nthreads = max(1, cores // workers)  # the render stage's scheme
+            specs = [(m, nd, nthreads, tmp, "zstd", False, True) for m, nd in scenes]
             a = time.perf_counter()
             if workers == 1:
                 res = [process_scene(s) for s in specs]
@@ -320,9 +339,15 @@ def main() -> None:
                     res = list(pool.map(process_scene, specs))
             wall = time.perf_counter() - a
             scaling[f"workers={workers},nthreads={nthreads}"] = {
-                "scenes": jobs, "wall_s": round(wall, 2), "nodes_per_s": round(sum(r["nodes"] for r in res) / wall, 2)}
+                "scenes": jobs, "nodes": sum(r["nodes"] for r in res), "wall_s": round(wall, 2),
+                "nodes_per_s": round(sum(r["nodes"] for r in res) / wall, 2),
+                "render_maps_write_ms_per_node": round(1e3 * sum(r["render_s"] + r["maps_s"] + r["write_s"] for r in res) / sum(r["nodes"] for r in res), 1)}
+        base = scaling["workers=1,nthreads=%d" % cores]["nodes_per_s"]
+        for v in scaling.values():
+            v["speedup_vs_1_worker"] = round(v["nodes_per_s"] / base, 2)
         report["workers_scaling"] = scaling
-    report["calibration"] = calibrate(2 if q else 6, 3 if q else 8)
+    if args.calibrate:
+        report["calibration"] = calibrate(2 if q else 6, 3 if q else 8)
     report["total_s"] = round(time.perf_counter() - t0, 1)
     write_json(args.out, report)
     print(f"wrote {args.out} in {report['total_s']} s")

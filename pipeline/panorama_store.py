@@ -48,8 +48,14 @@ def panorama_path(root: str | Path, scene_id: str) -> Path:
 def encode_depth(depth_m: np.ndarray) -> np.ndarray:
     """Metres (any float) -> uint16 millimetres; NaN/inf/<=0 -> 0 (no hit), capped at 65535."""
     d = np.asarray(depth_m, dtype=np.float32)
-    mm = np.where(np.isfinite(d) & (d > 0), np.rint(d * MM_PER_M), 0.0)
-    return np.clip(mm, 0, MAX_MM).astype(np.uint16)
+    mm = np.multiply(d, np.float32(MM_PER_M), dtype=np.float32)
+    np.rint(mm, out=mm)
+    with np.errstate(invalid="ignore"):
+        np.copyto(mm, np.float32(0.0), where=~((mm > 0) & (mm < np.inf)))  # NaN, inf, <= 0 -> 0
+    np.minimum(mm, np.float32(MAX_MM), out=mm)
+    out = np.empty(mm.shape, np.uint16)
+    np.copyto(out, mm, casting="unsafe")
+    return out
 
 
 def decode_depth(depth_mm: np.ndarray) -> np.ndarray:

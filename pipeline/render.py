@@ -14,6 +14,15 @@ RGB: per-face colour (``SceneMesh.face_color``) times ``ambient + diffuse * |n .
 headlight * |n . v|`` (L a fixed sun direction, v the unit view ray; two-sided), clipped to
 [0, 255]; misses are black. The ray directions of the 12 views are computed once per embodiment
 for heading 0 and rotated about +y per node heading; one ``RaycastingScene`` serves all nodes.
+
+Speed (the renderer should add little on top of ``cast_rays``): per-ray inverse direction norms
+are computed once per resolution (a rotation keeps them), rays are rotated only when the heading
+changes, origins are written with one 8-byte and one 4-byte strided store per ray, and shading
+works from per-face tables. For a planar face f with unit normal n_f, a ray o + t d hitting it has
+``n_f . d = (n_f . (v0_f - o)) / t``, so ``|n . v| = |D_f| / (t |d|)`` with the per-node plane
+distance ``D_f``: the per-ray work is three gathers (colour, sun term, |D|), a multiply and a
+divide, all float32 into reused buffers. :func:`shade` is the straightforward reference (the
+renderer's output matches it within one intensity level; depth is exact).
 """
 
 from __future__ import annotations
@@ -82,28 +91,101 @@ def rotate_about_up(directions: np.ndarray, heading: float) -> np.ndarray:
 
 
 class _RayBundle:
-    """Preallocated (12, H, W, 6) float32 rays for one resolution; origins change per node."""
+    """Preallocated (12, H, W, 6) float32 rays for one resolution; origins change per node.
+
+    ``inv_norm`` (12, H, W) float32 is ``1 / |direction|`` (heading-invariant). Directions are
+    rewritten only when the heading changes, origins only when the origin changes.
+    """
 
     def __init__(self, width: int, height: int, hfov_deg: float) -> None:
         self.base = view_ray_directions(width, height, hfov_deg, 0.0)
         self.rays = np.empty(self.base.shape[:-1] + (6,), np.float32)
         self.rays[..., 3:] = self.base
         self.heading = 0.0
-        self.inv_norm = (1.0 / np.linalg.norm(self.base, axis=-1)).astype(np.float32)
+        self.inv_norm = (1.0 / np.linalg.norm(self.base.astype(np.float64), axis=-1)).astype(np.float32)
+        flat = self.rays.reshape(-1, 6)
+        self._origin_xy = flat.view(np.float64)[:, 0]  # (x, y) of each origin as one 8-byte word
+        self._origin_z = flat[:, 2]
+        self._origin: np.ndarray | None = None
 
     def set_pose(self, origin: np.ndarray, heading: float) -> np.ndarray:
         if heading != self.heading:
             self.rays[..., 3:] = self.base if heading == 0.0 else rotate_about_up(self.base, heading)
             self.heading = heading
-        self.rays[..., :3] = np.asarray(origin, np.float32)
+        o = np.asarray(origin, np.float32).reshape(3)
+        if self._origin is None or not np.array_equal(o, self._origin):
+            self._origin_xy[...] = o[:2].copy().view(np.float64)[0]
+            self._origin_z[...] = o[2]
+            self._origin = o.copy()
         return self.rays
 
 
-def depth_from_hits(t_hit: np.ndarray, min_depth: float, max_depth: float) -> np.ndarray:
-    """Apply the depth rule to ray parameters (z-depth, inf on miss): see the module docstring."""
+def depth_from_hits(t_hit: np.ndarray, min_depth: float, max_depth: float, out: np.ndarray | None = None) -> np.ndarray:
+    """Apply the depth rule to ray parameters (z-depth, inf on miss): see the module docstring.
+
+    Hits (``t <= max_depth``) become ``max(t, min_depth)``, everything else (inf, NaN, beyond
+    ``max_depth``) 0; written into ``out`` (float32, shape of ``t_hit``) when given."""
     t = np.asarray(t_hit, np.float32)
-    hit = np.isfinite(t) & (t <= max_depth)
-    return np.where(hit, np.clip(t, min_depth, max_depth), np.float32(0.0)).astype(np.float32)
+    if out is None:
+        out = np.empty(t.shape, np.float32)
+    with np.errstate(invalid="ignore"):
+        np.maximum(t, np.float32(min_depth), out=out)
+        np.copyto(out, np.float32(0.0), where=~(t <= np.float32(max_depth)))
+    return out
+
+
+class _FaceShader:
+    """Per-face tables and reused per-ray buffers for :meth:`PanoramaRenderer.render_rgb`.
+
+    Row ``M`` (one past the last face) of every table is 0: misses and hits beyond max_depth are
+    pointed at it, which makes them black without a separate mask pass.
+    """
+
+    def __init__(self, mesh: SceneMesh, sun: np.ndarray, config: RenderConfig, n_rays: int) -> None:
+        m = mesh.num_faces
+        self.miss = np.uint32(m)
+        v = mesh.vertices.astype(np.float64)[mesh.faces]
+        n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+        self.normals = n  # (M, 3) float64 unit normals (0 for degenerate faces)
+        self.plane = np.einsum("ij,ij->i", n, v[:, 0])  # n . v0 per face
+        self.color = np.zeros((m + 1, 3), np.float32)
+        self.color[:m] = mesh.face_color
+        self.sun_term = np.zeros(m + 1, np.float32)
+        self.sun_term[:m] = config.ambient + config.diffuse * np.abs(n @ np.asarray(sun, np.float64))
+        self.head = np.zeros(m + 1, np.float32)  # headlight * |plane distance| for the current origin
+        self.headlight = float(config.headlight)
+        self._origin: np.ndarray | None = None
+        self.sel = np.empty(n_rays, np.uint32)
+        self.w = np.empty(n_rays, np.float32)
+        self.tmp = np.empty(n_rays, np.float32)
+        self.col = np.empty((n_rays, 3), np.float32)
+
+    def set_origin(self, origin: np.ndarray) -> None:
+        o = np.asarray(origin, np.float64).reshape(3)
+        if self._origin is None or not np.array_equal(o, self._origin):
+            self.head[:-1] = self.headlight * np.abs(self.plane - self.normals @ o)
+            self._origin = o.copy()
+
+    def shade(self, t_hit: np.ndarray, primitive_ids: np.ndarray, inv_norm: np.ndarray, max_depth: float) -> np.ndarray:
+        """uint8 (..., 3) colours for rays cast from the origin of the last :meth:`set_origin`."""
+        shape = t_hit.shape
+        t, ids, inv = t_hit.reshape(-1), primitive_ids.reshape(-1), inv_norm.reshape(-1)
+        sel, w, tmp, col = self.sel, self.w, self.tmp, self.col
+        np.minimum(ids, self.miss, out=sel)  # Open3D's invalid id is 2**32 - 1
+        with np.errstate(divide="ignore", invalid="ignore"):
+            np.copyto(sel, self.miss, where=~(t <= np.float32(max_depth)))
+            np.take(self.head, sel, out=w, mode="clip")
+            w *= inv
+            w /= t  # headlight * |n . unit view|
+            np.fmin(w, np.float32(self.headlight), out=w)  # |n . v| <= 1 (also t == 0, NaN)
+        w += np.take(self.sun_term, sel, out=tmp, mode="clip")
+        np.take(self.color, sel, axis=0, out=col, mode="clip")
+        col *= w[:, None]
+        np.minimum(col, np.float32(255.0), out=col)  # every term is >= 0
+        out = np.empty((t.size, 3), np.uint8)
+        np.copyto(out, col, casting="unsafe")
+        return out.reshape(shape + (3,))
 
 
 class PanoramaRenderer:
@@ -123,6 +205,7 @@ class PanoramaRenderer:
         sun = np.asarray(config.sun_direction, np.float32)
         self._sun = sun / np.linalg.norm(sun)
         self._face_color = mesh.face_color.astype(np.float32)
+        self._shader = _FaceShader(mesh, self._sun, config, self.rgb_rays.inv_norm.size) if config.rgb else None
 
     @property
     def intrinsics(self) -> np.ndarray:
@@ -134,27 +217,34 @@ class PanoramaRenderer:
         """World camera centre (3,) above a foot position."""
         return np.asarray(foot, np.float64) + np.array([0.0, self.embodiment.camera_height, 0.0])
 
+    def _o3d_cast(self, rays: np.ndarray) -> dict:
+        """Bare ``cast_rays`` on (..., 6) float32 C-contiguous rays (Open3D tensors out)."""
+        return self.scene.cast_rays(self._o3d.core.Tensor.from_numpy(rays), nthreads=self.config.nthreads)
+
     def cast(self, rays: np.ndarray) -> dict[str, np.ndarray]:
         """Cast (..., 6) float32 rays; returns numpy ``t_hit``, ``primitive_ids``, ``primitive_normals``."""
-        tensor = self._o3d.core.Tensor.from_numpy(rays)
-        ans = self.scene.cast_rays(tensor, nthreads=self.config.nthreads)
+        ans = self._o3d_cast(np.ascontiguousarray(rays, np.float32))
         return {k: ans[k].numpy() for k in ("t_hit", "primitive_ids", "primitive_normals")}
 
     def render_depth(self, foot: np.ndarray, heading: float) -> np.ndarray:
         """(12, H, W) float32 z-depth metres, 0 = no hit within max_depth."""
         rays = self.depth_rays.set_pose(self.camera_origin(foot), float(heading))
-        t = self.cast(rays)["t_hit"]
+        t = self._o3d_cast(rays)["t_hit"].numpy()
         return depth_from_hits(t, self.embodiment.min_depth, self.embodiment.max_depth)
 
     def render_rgb(self, foot: np.ndarray, heading: float) -> np.ndarray:
         """(12, h, w, 3) uint8 shaded RGB views (misses and hits beyond max_depth black)."""
-        bundle = self.rgb_rays or _RayBundle(self.embodiment.rgb_width, self.embodiment.rgb_height, self.embodiment.hfov)
-        rays = bundle.set_pose(self.camera_origin(foot), float(heading))
-        ans = self.cast(rays)
-        return shade(
-            ans["t_hit"], ans["primitive_ids"], ans["primitive_normals"], rays[..., 3:] * bundle.inv_norm[..., None],
-            self._face_color, self._sun, self.config, self.embodiment.max_depth,
-        )
+        if self.rgb_rays is None:  # built lazily when the config has rgb=False
+            e = self.embodiment
+            self.rgb_rays = _RayBundle(e.rgb_width, e.rgb_height, e.hfov)
+        if self._shader is None:
+            self._shader = _FaceShader(self.mesh, self._sun, self.config, self.rgb_rays.inv_norm.size)
+        origin = self.camera_origin(foot)
+        rays = self.rgb_rays.set_pose(origin, float(heading))
+        ans = self._o3d_cast(rays)
+        self._shader.set_origin(origin.astype(np.float32))  # the origin the rays were cast from
+        return self._shader.shade(ans["t_hit"].numpy(), ans["primitive_ids"].numpy(), self.rgb_rays.inv_norm,
+                                  self.embodiment.max_depth)
 
     def render(self, foot: np.ndarray, heading: float = 0.0) -> Panorama:
         """Depth (and RGB when ``config.rgb``) panorama at a node."""
@@ -173,7 +263,10 @@ def shade(
     config: RenderConfig,
     max_depth: float,
 ) -> np.ndarray:
-    """uint8 (..., 3) colours: face colour x (ambient + diffuse |n.sun| + headlight |n.view|)."""
+    """uint8 (..., 3) colours: face colour x (ambient + diffuse |n.sun| + headlight |n.view|).
+
+    Straightforward reference implementation (the renderer uses :class:`_FaceShader`, which
+    matches it within one intensity level)."""
     hit = np.isfinite(t_hit) & (t_hit <= max_depth)
     ids = np.where(hit, primitive_ids, 0).astype(np.int64)
     n = normals.astype(np.float32)

@@ -126,3 +126,56 @@ def test_store_without_rgb_and_errors(tmp_path) -> None:
         with PanoramaWriter(target, "p", (12, 2, 2)) as w:
             w.add("a", [0, 0, 0], 0.0, np.ones((12, 3, 3)))
     assert not target.exists() and not list(tmp_path.glob(".partial*"))
+
+
+def cluttered_scene():
+    """Floor, ceiling, walls, a tilted ramp and round clutter: many face orientations."""
+    b = MeshBuilder()
+    b.add_box((-4, -0.1, -4), (4, 0.0, 4), "floor", (170, 160, 150))
+    b.add_box((-4, 2.6, -4), (4, 2.7, 4), "ceiling", (250, 250, 250))
+    b.add_box((-4, 0, -4.1), (4, 2.6, -4), "wall", (220, 200, 180))
+    b.add_box((3.0, 0, -4), (3.1, 2.6, 4), "wall", (90, 120, 200))
+    b.add_box((-1.0, 0.7, 1.0), (0.2, 0.74, 1.8), "table", (130, 90, 50))
+    b.add_prism((1.5, -1.5), 0.3, 0.0, 1.1, "clutter", (90, 140, 90), sides=9)
+    b.add_ramp((-3.0, 0.0, -3.0), 1, 1.0, 3.0, 0.4)
+    return b.build()
+
+
+def test_fast_shading_matches_reference() -> None:
+    """The renderer's table-based shading equals the straightforward :func:`shade` (within one
+    intensity level, on a tiny fraction of pixels) and depth is the exact depth rule."""
+    from pipeline.render import depth_from_hits, shade
+
+    e = small_embodiment(size=40, rgb=36, max_depth=4.0)  # some hits lie beyond max_depth
+    mesh = cluttered_scene()
+    r = PanoramaRenderer(mesh, e, RenderConfig(nthreads=1))
+    for foot, heading in (([0.3, 0.0, 0.2], 0.0), ([-2.0, 0.0, 2.5], 2.1), ([1.0, 0.0, -2.0], 0.0)):
+        foot = np.asarray(foot)
+        pano = r.render(foot, heading)
+        origin = r.camera_origin(foot)
+        # reference rays built from scratch (directions rotated as the renderer does)
+        dirs = rotate_about_up(view_ray_directions(e.rgb_width, e.rgb_height, e.hfov, 0.0), heading)
+        rays = np.concatenate([np.broadcast_to(origin.astype(np.float32), dirs.shape), dirs], axis=-1)
+        assert np.array_equal(rays, r.rgb_rays.rays)
+        ans = r.cast(rays)
+        unit = dirs / np.linalg.norm(dirs, axis=-1, keepdims=True)
+        ref = shade(ans["t_hit"], ans["primitive_ids"], ans["primitive_normals"], unit, mesh.face_color.astype(np.float32),
+                    r._sun, r.config, e.max_depth)
+        diff = np.abs(pano.rgb.astype(int) - ref.astype(int))
+        assert diff.max() <= 1 and (diff > 0).mean() < 1e-3
+        assert (ref.sum(-1) == 0).any() and (ref.sum(-1) > 0).any()
+        assert np.array_equal(pano.rgb.sum(-1) == 0, ref.sum(-1) == 0)  # same black (miss / too far) pixels
+        ddirs = rotate_about_up(view_ray_directions(e.depth_width, e.depth_height, e.hfov, 0.0), heading)
+        drays = np.concatenate([np.broadcast_to(origin.astype(np.float32), ddirs.shape), ddirs], axis=-1)
+        t = r.cast(drays)["t_hit"]
+        hit = np.isfinite(t) & (t <= e.max_depth)
+        assert np.array_equal(pano.depth, np.where(hit, np.clip(t, e.min_depth, e.max_depth), 0).astype(np.float32))
+        assert np.array_equal(depth_from_hits(t, 0.5, e.max_depth), np.where(hit, np.clip(t, 0.5, e.max_depth), 0).astype(np.float32))
+
+
+def test_render_outputs_are_not_reused() -> None:
+    r = PanoramaRenderer(box_at_heading_90(), small_embodiment(), RenderConfig(nthreads=1))
+    a = r.render(np.zeros(3), 0.0)
+    a_depth, a_rgb = a.depth.copy(), a.rgb.copy()
+    r.render(np.array([1.0, 0.0, 1.0]), 0.5)
+    assert np.array_equal(a.depth, a_depth) and np.array_equal(a.rgb, a_rgb)
