@@ -108,3 +108,20 @@ def test_second_repro_is_a_noop(tiny_repo):
     root, ctx = tiny_repo
     out = _run(["dvc", "repro"], root, ctx["env"])
     assert "Data and pipelines are up to date" in out, out[-3000:]
+
+
+def test_dvc_experiment_gives_comparable_mlflow_runs(tiny_repo):
+    root, ctx = tiny_repo
+    _run(["dvc", "exp", "run", "-S", "train.common.lr=0.0003"], root, ctx["env"])
+    show = json.loads(subprocess.run(["dvc", "exp", "show", "--json"], cwd=root, env=ctx["env"],
+                                     capture_output=True, text=True, check=True).stdout)
+    assert show, "dvc exp show returned nothing"
+    code = ("import mlflow, json; mlflow.set_tracking_uri('" + ctx["env"]["MLFLOW_TRACKING_URI"] + "'); "
+            "df = mlflow.search_runs(experiment_names=['waypoint_predictor'], "
+            "filter_string=\"tags.predictor = 'obstacle_gradient'\"); "
+            "print(json.dumps({'lr': df['params.config/lr'].tolist(), 'exp': df['tags.dvc_exp_name'].tolist(), "
+            "'score': df['metrics.val/avg_score'].tolist()}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root, check=True).stdout
+    runs = json.loads(out.strip().splitlines()[-1])
+    assert sorted(float(v) for v in runs["lr"]) == [0.0001, 0.0003]
+    assert any(runs["exp"]) and all(s == s for s in runs["score"])  # the experiment run is tagged, both scored

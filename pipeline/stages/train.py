@@ -56,9 +56,9 @@ def main(argv: list[str] | None = None) -> None:
     variant = args[0]
     params = stage_params()
     cfg = variant_config(params, variant)
-    run_name = os.environ.get("DVC_EXP_NAME") or variant
+    run_name = f"{os.environ.get('DVC_EXP_NAME') or 'workspace'}:{variant}"
     result = train_predictor(cfg, WAYPOINTS_DIR / "train.parquet", WAYPOINTS_DIR / "val_unseen.parquet",
-                             MODELS_DIR / variant, tracking_uri(), f"{run_name}:{variant}")
+                             MODELS_DIR / variant, tracking_uri(), run_name)
     summary = {k.replace("/", "_"): v for k, v in result["metrics"].items()}
     summary["mlflow_run_id"] = result["run_id"]
     write_json(Path(cfg.csv_dir) / variant / "summary.json", summary)
