@@ -37,9 +37,8 @@ def _run(cmd: list[str], cwd: Path, env: dict) -> str:
     return proc.stdout + proc.stderr
 
 
-@pytest.fixture(scope="module")
-def tiny_repo(tmp_path_factory, shared_data) -> tuple[Path, dict]:
-    root = tmp_path_factory.mktemp("e2e") / "repo"
+def make_repo(root: Path, shared_data: Path, overrides: dict) -> tuple[Path, dict]:
+    """A temporary git+DVC repo holding the project's tracked files and tiny params."""
     files = subprocess.run(["git", "ls-files"], cwd=REPO, capture_output=True, text=True, check=True).stdout.split()
     for f in files:
         src = REPO / f
@@ -48,6 +47,7 @@ def tiny_repo(tmp_path_factory, shared_data) -> tuple[Path, dict]:
             shutil.copy2(src, root / f)
     params = yaml.safe_load((root / "params.yaml").read_text())
     _merge(params, TINY)
+    _merge(params, overrides)
     body = params["embodiment"]["presets"]["r2r_ce"]
     body.update({"depth_width": 64, "depth_height": 64, "rgb_width": 32, "rgb_height": 32})
     params["train"]["common"].update({"epochs": 2, "log_every_n_steps": 1})
@@ -62,6 +62,12 @@ def tiny_repo(tmp_path_factory, shared_data) -> tuple[Path, dict]:
     _run(["git", "init", "-q"], root, env)
     _run(["git", "add", "-A"], root, env)
     _run(["git", "commit", "-qm", "tiny"], root, env)
+    return root, env
+
+
+@pytest.fixture(scope="module")
+def tiny_repo(tmp_path_factory, shared_data) -> tuple[Path, dict]:
+    root, env = make_repo(tmp_path_factory.mktemp("e2e") / "repo", shared_data, {})
     out = _run(["dvc", "repro"], root, env)
     return root, {"env": env, "first": out}
 
