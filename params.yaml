@@ -107,7 +107,7 @@ waypoints:
 
 train:
   common:
-    loss: masked_ce            # mse (DC-VLN) | ce | masked_ce; see docs/design.md
+    loss: mse                  # mse (DC-VLN) | ce | masked_ce: mse measured best (reports/benchmarks/training_choices.json)
     lr: 1.0e-4                 # paper: AdamW, lr 1e-4, batch 32, 30 epochs
     weight_decay: 0.01
     epochs: 30

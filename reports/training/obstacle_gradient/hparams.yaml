@@ -1,7 +1,7 @@
 config:
   name: obstacle_gradient
   model: obstacle
-  loss: masked_ce
+  loss: mse
   lr: 0.0001
   weight_decay: 0.01
   epochs: 30
