@@ -77,7 +77,8 @@ def main() -> None:
                 futures = [pool.submit(render_scene, *a) for a in args]
                 for f in progress(futures, "render", len(futures)):
                     results.append(f.result())
-        write_json(tmp / "summary.json", {"scenes": results})
+        # Node counts only: timings go to stdout so the output stays byte-identical across runs.
+        write_json(tmp / "summary.json", {"scenes": [{k: r[k] for k in ("scene_id", "nodes")} for r in results]})
     nodes = sum(r["nodes"] for r in results)
     print_summary("render", {"scenes": len(results), "nodes": nodes, "workers": stage.workers,
                              "nodes per second": nodes / max(t["seconds"], 1e-9), "seconds": t["seconds"]})
