@@ -20,17 +20,13 @@ from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from pipeline import conventions as cv  # noqa: E402
+from pipeline.obstacle_map import linear_reachability_mask  # noqa: E402
 from pipeline.viz.heatmap import plot_polar_grid, polar_axes, save_figure  # noqa: E402
 
 
 def _source_xz(position: Any) -> np.ndarray:
     pos = np.asarray(position, np.float64).reshape(-1)
     return pos[[0, 2]] if pos.size == 3 else pos[:2]
-
-
-def reachable_cells(obstacle_map: np.ndarray) -> np.ndarray:
-    """bool (120, 12): cells strictly before the first obstacle of their row."""
-    return np.cumsum(np.asarray(obstacle_map) != 0, axis=1) == 0
 
 
 def draw_node_predictions(
@@ -45,7 +41,7 @@ def draw_node_predictions(
 ) -> None:
     """Draw one node on a polar axes from :func:`pipeline.viz.heatmap.polar_axes`."""
     om = np.asarray(obstacle_map, np.float64).reshape(cv.NUM_ANGLES, cv.NUM_DISTANCES)
-    shade = np.where(om > 0, 1.0, np.where(reachable_cells(om), 0.0, 0.35))
+    shade = np.where(om > 0, 1.0, np.where(linear_reachability_mask(om), 0.0, 0.35))
     plot_polar_grid(ax, shade, title, cmap="Greys", vmin=0.0, vmax=1.0)
     tp = np.asarray(target_positions, np.float64).reshape(-1, 2)
     if len(tp):
