@@ -1,0 +1,1 @@
+"""The navigation half: environment, episodes, reference agents, topological graph, prompt, policies."""
