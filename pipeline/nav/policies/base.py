@@ -17,7 +17,9 @@ if TYPE_CHECKING:  # pragma: no cover - typing only (avoids an import cycle with
 #: Why a fallback was taken (``Decision.fallback``); ``None`` when the reply was used as is.
 FALLBACK_REASONS = ("invalid_json", "id_not_offered", "empty", "length", "error")
 
-#: Keys of ``Decision.usage`` (all policies fill every key; offline policies with zeros).
+#: Counters of ``Decision.usage`` (all policies fill every key; offline policies with zeros):
+#: tokens, USD, seconds of API latency, HTTP requests (retries included), retries, cache replays.
+#: A policy may add non-counter keys (e.g. ``"log"``: its per-request event log).
 USAGE_KEYS = (
     "prompt_tokens",
     "completion_tokens",
@@ -25,6 +27,7 @@ USAGE_KEYS = (
     "cost_usd",
     "latency_s",
     "calls",
+    "retries",
     "cached",
 )
 
@@ -38,6 +41,7 @@ def empty_usage() -> dict[str, Any]:
         "cost_usd": 0.0,
         "latency_s": 0.0,
         "calls": 0,
+        "retries": 0,
         "cached": 0,
     }
 

@@ -1,0 +1,217 @@
+"""The ``openai`` policy against a real loopback HTTP server speaking the chat-completions API."""
+
+from __future__ import annotations
+
+import base64
+import json
+from types import SimpleNamespace
+
+import pytest
+
+from pipeline.nav.policies.cache import ReplyCache, request_key
+from pipeline.nav.policies.openai_policy import (
+    OpenAIConfig,
+    OpenAIPolicy,
+    Price,
+    build_request,
+    cost_usd,
+    normalise_action,
+    parse_reply,
+)
+from tests.fake_openai_server import (
+    FakeOpenAIServer,
+    Reply,
+    action_reply,
+    completion,
+    content_reply,
+    error_reply,
+    length_reply,
+)
+
+JPEG = base64.b64encode(b"\xff\xd8\xff\xe0fake-jpeg-bytes").decode()
+
+
+def _state(ids_visited: list[tuple[int, bool]]):
+    options = [SimpleNamespace(node_id=i, visited=v, direction="front", relative_angle=0.0, distance=1.5,
+                               labels=[], room=None) for i, v in ids_visited]
+    return SimpleNamespace(instruction="go to the kitchen", step=0, current=0, trajectory=[0], options=options)
+
+
+def _prompt(ids: list[int], text: str = "Map: Place 0 is connected with Places 1, 2"):
+    schema = {"type": "object", "additionalProperties": False, "required": ["thought", "action"],
+              "properties": {"thought": {"type": "string"},
+                             "action": {"type": "string", "enum": [str(i) for i in ids] + ["stop"]}}}
+    parts = [{"type": "text", "text": "(front) Places {1} in Image 0:"},
+             {"type": "image_url", "image_url": {"url": f"data:image/jpeg;base64,{JPEG}", "detail": "low"}},
+             {"type": "text", "text": text}]
+    return SimpleNamespace(system="You are a navigation agent.", user_content=parts, schema=schema)
+
+
+def _cfg(server: FakeOpenAIServer, **kw) -> OpenAIConfig:
+    base = dict(base_url=server.base_url, timeout_s=5.0, max_retries=3, backoff_initial_s=0.01, backoff_max_s=0.05,
+                prices={"gpt-5-mini": Price(input=0.25, output=2.0, cached_input=0.025)})
+    base.update(kw)
+    return OpenAIConfig(**base)
+
+
+@pytest.fixture(autouse=True)
+def _key(monkeypatch):
+    monkeypatch.setenv("OPENAI_API_KEY", "sk-test")
+
+
+def test_request_shape_and_decision():
+    with FakeOpenAIServer([action_reply(2, prompt_tokens=1200, completion_tokens=400, reasoning_tokens=300,
+                                        cached_tokens=200)]) as srv:
+        pol = OpenAIPolicy(_cfg(srv, reasoning_effort="low", max_completion_tokens=3000))
+        d = pol.decide(_state([(1, False), (2, False)]), _prompt([1, 2]))
+        req = srv.chat_requests[0]
+    assert d.action == 2 and d.fallback is None and d.thought == "following the instruction"
+    assert req["model"] == "gpt-5-mini"
+    assert "temperature" not in req and req["reasoning_effort"] == "low" and req["max_completion_tokens"] == 3000
+    rf = req["response_format"]
+    assert rf["type"] == "json_schema" and rf["json_schema"]["strict"] is True
+    assert rf["json_schema"]["schema"]["properties"]["action"]["enum"] == ["1", "2", "stop"]
+    assert req["messages"][0] == {"role": "system", "content": "You are a navigation agent."}
+    img = req["messages"][1]["content"][1]
+    assert img["image_url"]["url"].startswith("data:image/jpeg;base64,") and img["image_url"]["detail"] == "low"
+    assert d.usage["prompt_tokens"] == 1200 and d.usage["reasoning_tokens"] == 300 and d.usage["calls"] == 1
+    assert d.usage["cost_usd"] == pytest.approx((1000 * 0.25 + 200 * 0.025 + 400 * 2.0) / 1e6)
+
+
+@pytest.mark.parametrize("status", [429, 500, 503])
+def test_retries_transient_errors_with_count(status):
+    with FakeOpenAIServer([error_reply(status), error_reply(status), action_reply(1)]) as srv:
+        d = OpenAIPolicy(_cfg(srv)).decide(_state([(1, False)]), _prompt([1]))
+        assert len(srv.chat_requests) == 3
+    assert d.action == 1 and d.fallback is None
+    assert d.usage["calls"] == 3 and d.usage["retries"] == 2
+
+
+def test_retries_exhausted_fall_back_to_first_unvisited():
+    with FakeOpenAIServer([error_reply(503)] * 10) as srv:
+        d = OpenAIPolicy(_cfg(srv, max_retries=2)).decide(_state([(4, True), (5, False)]), _prompt([4, 5]))
+        assert len(srv.chat_requests) == 3  # bounded: 1 + max_retries
+    assert d.fallback == "error" and d.action == 5 and d.usage["retries"] == 2
+
+
+def test_client_error_not_retried():
+    with FakeOpenAIServer([error_reply(400, "bad request"), action_reply(1)]) as srv:
+        d = OpenAIPolicy(_cfg(srv)).decide(_state([(1, False)]), _prompt([1]))
+        assert len(srv.chat_requests) == 1
+    assert d.fallback == "error" and d.action == 1
+
+
+def test_timeout_is_retried():
+    with FakeOpenAIServer([Reply(200, completion('{"thought":"t","action":"1"}'), delay_s=1.0), action_reply(1)]) as srv:
+        d = OpenAIPolicy(_cfg(srv, timeout_s=0.3)).decide(_state([(1, False)]), _prompt([1]))
+    assert d.action == 1 and d.usage["retries"] == 1 and d.fallback is None
+
+
+def test_length_then_success_doubles_budget():
+    with FakeOpenAIServer([length_reply(), action_reply("stop")]) as srv:
+        d = OpenAIPolicy(_cfg(srv, max_completion_tokens=2000)).decide(_state([(1, False)]), _prompt([1]))
+        budgets = [r["max_completion_tokens"] for r in srv.chat_requests]
+    assert budgets == [2000, 4000]
+    assert d.action == "stop" and d.fallback is None and d.usage["calls"] == 2
+
+
+def test_length_twice_falls_back():
+    with FakeOpenAIServer([length_reply(), length_reply(), action_reply(1)]) as srv:
+        d = OpenAIPolicy(_cfg(srv)).decide(_state([(3, True), (7, False)]), _prompt([3, 7]))
+        assert len(srv.chat_requests) == 2
+    assert d.fallback == "length" and d.action == 7
+
+
+def test_empty_content_twice_falls_back():
+    with FakeOpenAIServer([content_reply(None), content_reply("  ")]) as srv:
+        d = OpenAIPolicy(_cfg(srv)).decide(_state([(3, False)]), _prompt([3]))
+    assert d.fallback == "empty" and d.action == 3
+
+
+def test_malformed_json_falls_back_and_fenced_json_is_read():
+    with FakeOpenAIServer([content_reply("I think Place 2 {not json")]) as srv:
+        d = OpenAIPolicy(_cfg(srv)).decide(_state([(1, True), (2, False)]), _prompt([1, 2]))
+    assert d.fallback == "invalid_json" and d.action == 2 and d.raw == "I think Place 2 {not json"
+    with FakeOpenAIServer([content_reply('```json\n{"thought": "x", "action": 1}\n```')]) as srv:
+        d = OpenAIPolicy(_cfg(srv)).decide(_state([(1, True), (2, False)]), _prompt([1, 2]))
+    assert d.fallback is None and d.action == 1
+
+
+def test_id_not_offered_falls_back():
+    with FakeOpenAIServer([action_reply(9)]) as srv:
+        d = OpenAIPolicy(_cfg(srv)).decide(_state([(1, True), (2, True)]), _prompt([1, 2]))
+    assert d.fallback == "id_not_offered" and d.action == 1  # all visited: first option
+
+
+def test_fallback_without_visit_info_ignores_visited_flag():
+    with FakeOpenAIServer([action_reply(9)]) as srv:
+        d = OpenAIPolicy(_cfg(srv), visit_info=False).decide(_state([(1, True), (2, False)]), _prompt([1, 2]))
+    assert d.fallback == "id_not_offered" and d.action == 1
+
+
+def test_no_options_fallback_is_stop():
+    with FakeOpenAIServer([content_reply("garbage")]) as srv:
+        d = OpenAIPolicy(_cfg(srv)).decide(_state([]), _prompt([]))
+    assert d.action == "stop" and d.fallback == "invalid_json"
+
+
+def test_cache_replay_makes_zero_requests(tmp_path):
+    path = tmp_path / "cache" / "replies.jsonl"
+    states = [_state([(1, False), (2, False)]), _state([(3, False), (4, True)])]
+    prompts = [_prompt([1, 2], "step 0"), _prompt([3, 4], "step 1")]
+    with FakeOpenAIServer([length_reply(), action_reply(2, thought="a"), action_reply(4, thought="b")]) as srv:
+        pol = OpenAIPolicy(_cfg(srv), cache=ReplyCache(path))
+        first = [pol.decide(s, p) for s, p in zip(states, prompts)]
+        assert len(srv.chat_requests) == 3
+    with FakeOpenAIServer([action_reply(1)]) as srv2:  # would answer differently if asked
+        pol2 = OpenAIPolicy(_cfg(srv2), cache=ReplyCache(path))
+        again = [pol2.decide(s, p) for s, p in zip(states, prompts)]
+        assert srv2.chat_requests == []
+    assert [(d.action, d.thought, d.raw) for d in again] == [(d.action, d.thought, d.raw) for d in first]
+    assert all(d.usage["calls"] == 0 and d.usage["cost_usd"] == 0.0 for d in again)
+    assert again[0].usage["cached"] == 2  # the truncated reply and its budget retry both replayed
+    assert again[0].usage["prompt_tokens"] == first[0].usage["prompt_tokens"]
+
+
+def test_cache_key_covers_image_bytes_and_settings():
+    st = _state([(1, False)])
+    base = build_request(_prompt([1]), st, OpenAIConfig(), 4000)
+    other_img = _prompt([1])
+    other_img.user_content[1] = {"type": "image_url", "image_url": {"url": "data:image/jpeg;base64,AAAA", "detail": "low"}}
+    keys = {request_key(base), request_key(build_request(other_img, st, OpenAIConfig(), 4000)),
+            request_key(build_request(_prompt([1]), st, OpenAIConfig(), 8000)),
+            request_key(build_request(_prompt([1]), st, OpenAIConfig(reasoning_effort="high"), 4000)),
+            request_key(build_request(_prompt([1]), st, OpenAIConfig(model="gpt-5"), 4000))}
+    assert len(keys) == 5
+    assert request_key(base) == request_key(json.loads(json.dumps(base)))
+
+
+def test_cache_ignores_torn_last_line(tmp_path):
+    path = tmp_path / "replies.jsonl"
+    c = ReplyCache(path)
+    c.put("k1", completion("{}"), "m", 0.1)
+    with open(path, "ab") as fh:
+        fh.write(b'{"key": "k2", "response": {"cho')  # killed mid-write
+    c2 = ReplyCache(path)
+    assert "k1" in c2 and "k2" not in c2 and c2.torn_lines == 1
+    c2.put("k3", completion("{}"), "m", 0.1)
+    c3 = ReplyCache(path)
+    assert "k1" in c3 and "k3" in c3 and c3.torn_lines == 1
+
+
+def test_parse_and_normalise():
+    assert parse_reply('{"action": "3"}') == {"action": "3"}
+    assert parse_reply("no json here") is None
+    assert parse_reply("[1, 2]") is None
+    assert normalise_action("3", [3]) == 3 and normalise_action("Place 3", [3]) == 3
+    assert normalise_action("Stop", [3]) == "stop" and normalise_action(4, [3]) is None
+    assert normalise_action(True, [1]) is None
+    assert cost_usd({"prompt_tokens": 10}, None) == 0.0
+
+
+def test_missing_key_is_an_input_error(monkeypatch):
+    from pipeline.io import InputError
+
+    monkeypatch.delenv("OPENAI_API_KEY")
+    with pytest.raises(InputError, match="OPENAI_API_KEY"):
+        OpenAIPolicy(OpenAIConfig(base_url="http://127.0.0.1:9/v1")).decide(_state([(1, False)]), _prompt([1]))
