@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
 import sys
 import time
@@ -28,9 +29,26 @@ def global_seed(params: dict[str, Any]) -> int:
     return seed
 
 
+def _key_path_words(keys: tuple[int | str, ...]) -> list[int]:
+    """Four 32-bit words of a BLAKE2b digest of the whole key path (type-tagged, length-prefixed)."""
+    h = hashlib.blake2b(digest_size=16)
+    for k in keys:
+        if isinstance(k, bool) or not isinstance(k, (int, str)):
+            raise TypeError(f"derived_seed: key {k!r} must be an int or a str, got {type(k).__name__}")
+        data = (b"i" + str(k).encode()) if isinstance(k, int) else (b"s" + k.encode("utf-8"))
+        h.update(len(data).to_bytes(8, "little") + data)
+    digest = h.digest()
+    return [int.from_bytes(digest[i:i + 4], "little") for i in range(0, 16, 4)]
+
+
 def derived_seed(seed: int, *keys: int | str) -> int:
-    """A 32-bit seed derived from the global seed and a path of keys (stable across runs)."""
-    ints = [seed] + [k if isinstance(k, int) else int.from_bytes(str(k).encode()[:8].ljust(8, b"\0"), "little") for k in keys]
+    """A 32-bit seed derived from the global seed and a path of keys (stable across runs).
+
+    Every key (int or str) counts in full: the path is hashed with BLAKE2b (UTF-8 strings, ints
+    by their decimal text, each tagged with its type and length), so ``("ab",)``, ``("a", "b")``,
+    ``(0,)`` and ``("0",)`` all differ. Digest words and ``seed`` feed ``np.random.SeedSequence``.
+    """
+    ints = [int(seed), len(keys)] + _key_path_words(keys)
     return int(np.random.SeedSequence(ints).generate_state(1)[0])
 
 
