@@ -20,7 +20,9 @@ Polar grid (the 120 x 12 waypoint heatmap / obstacle map)
       covers ``[3i - 1.5, 3i + 1.5)`` degrees. Row 0 is straight ahead.
     * column ``d`` (0..11): horizontal distance in ``[0.25 (d+1), 0.25 (d+2))`` m, so the grid
       covers [0.25, 3.25) m; a cell is decoded at its **lower edge** ``0.25 (d+1)`` m (as
-      DC-VLN decodes waypoints).
+      DC-VLN decodes waypoints). Binning counts a distance up to ``EDGE_TOLERANCE`` (1 micrometre)
+      below an edge as on the edge, so a decoded point maps back to its own cell despite float
+      rounding: ``world_to_cell(cell_to_world(r, c)) == (r, c)`` for every cell.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ ANGLE_BIN = 2.0 * math.pi / NUM_ANGLES  # 3 degrees, radians
 DISTANCE_BIN = 0.25  # metres
 MIN_RANGE = DISTANCE_BIN  # 0.25 m: lower edge of column 0
 MAX_RANGE = DISTANCE_BIN * (NUM_DISTANCES + 1)  # 3.25 m: upper edge of column 11
+EDGE_TOLERANCE = 1e-6  # metres: a distance this close below a bin edge counts as on the edge
 NUM_VIEWS = 12
 VIEW_STEP = 2.0 * math.pi / NUM_VIEWS  # 30 degrees
 ROWS_PER_VIEW = NUM_ANGLES // NUM_VIEWS  # 10
@@ -81,9 +84,13 @@ def angle_index(relative_angle: np.ndarray | float) -> np.ndarray:
 
 
 def distance_index(distance: np.ndarray | float) -> np.ndarray:
-    """Column (0..11) of a horizontal distance in metres, or -1 outside [0.25, 3.25)."""
+    """Column (0..11) of a horizontal distance in metres, or -1 outside [0.25, 3.25).
+
+    Bin edges are shifted down by ``EDGE_TOLERANCE`` so a decoded lower-edge distance that
+    float rounding put a hair below the edge still lands in its own column.
+    """
     d = np.asarray(distance, dtype=np.float64)
-    k = np.floor(d / DISTANCE_BIN).astype(np.int64)
+    k = np.floor((d + EDGE_TOLERANCE) / DISTANCE_BIN).astype(np.int64)
     return np.where((k >= 1) & (k <= NUM_DISTANCES), k - 1, -1)
 
 

@@ -50,16 +50,28 @@ def test_distance_index_bin_edges(dist, col):
     assert int(C.distance_index(dist)) == col
 
 
-def test_cell_round_trip_all_cells():
+@pytest.mark.parametrize("src", [(0.0, 0.0), (1.5, -2.0), (-37.3, 112.9), (1234.5, -987.6)])
+def test_cell_round_trip_all_cells(src):
+    # A decoded cell sits exactly on its bin's lower edge; mapping it back must give the same
+    # cell for all 1440 cells (the topological graph maps waypoints back and forth).
     rows, cols = np.meshgrid(np.arange(C.NUM_ANGLES), np.arange(C.NUM_DISTANCES), indexing="ij")
-    src = np.array([1.5, -2.0])
-    for heading in (0.0, 0.7, math.pi, 5.9):
+    src = np.asarray(src)
+    for heading in (0.0, 0.7, math.pi / 2, math.pi, 4.1, 5.9, 2 * math.pi - 1e-9):
         xz = C.cell_to_world(src, heading, rows, cols)
-        # decoded at the lower edge: nudge outward by 1 mm so the bin is unambiguous
-        ang, dist = C.world_to_polar(src, heading, xz)
-        r, c = C.angle_index(ang), C.distance_index(dist + 1e-3)
+        r, c = C.world_to_cell(src, heading, xz)
         np.testing.assert_array_equal(r, rows)
         np.testing.assert_array_equal(c, cols)
+
+
+def test_distance_index_lower_edge_tolerance():
+    # Points a hair below a lower edge (float error of a decoded point) are in the bin ...
+    for d in range(C.NUM_DISTANCES):
+        edge = C.column_distance(d)
+        assert int(C.distance_index(edge * (1 - 1e-15))) == d
+        assert int(C.distance_index(edge - 0.5 * C.EDGE_TOLERANCE)) == d
+        # ... but a real gap below the edge is not.
+        assert int(C.distance_index(edge - 1e-4)) == d - 1
+    assert int(C.distance_index(C.MAX_RANGE - 0.5 * C.EDGE_TOLERANCE)) == -1
 
 
 def test_polar_world_round_trip_random():
