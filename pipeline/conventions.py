@@ -165,3 +165,38 @@ def world_to_camera_extrinsic(position: np.ndarray, heading: float) -> np.ndarra
     ext[:3, :3] = rot
     ext[:3, 3] = -rot @ np.asarray(position, dtype=np.float64)
     return ext
+
+
+# --- Habitat start_rotation quaternions <-> our heading ---------------------------------------
+#
+# VLN-CE episodes store ``start_rotation`` as a quaternion ``[x, y, z, w]`` of a pure yaw: a
+# rotation about world +y by theta = 2 atan2(q_y, q_w) (counter-clockwise seen from above).
+# Habitat's agent looks along -z at theta = 0, so its forward is (-sin theta, -cos theta) in
+# (x, z); ours is (-sin h, cos h), hence h = wrap(pi - theta) and theta = pi - h.
+
+QUATERNION_TOLERANCE = 1e-4  # allowed |norm - 1| and |q_x|, |q_z| (float32-rounded files)
+
+
+def heading_from_quaternion(q: np.ndarray | list[float]) -> float:
+    """Our heading (radians, clockwise from +z, [0, 2pi)) of a Habitat yaw quaternion ``[x, y, z, w]``.
+
+    Raises ``ValueError`` if ``q`` is not 4 finite numbers, not unit length, or not a rotation
+    about +y alone (``|q_x|`` or ``|q_z|`` above :data:`QUATERNION_TOLERANCE`).
+    """
+    arr = np.asarray(q, dtype=np.float64).reshape(-1)
+    if arr.shape != (4,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"quaternion must be 4 finite numbers [x, y, z, w], got {q!r}")
+    norm = float(np.linalg.norm(arr))
+    if abs(norm - 1.0) > QUATERNION_TOLERANCE:
+        raise ValueError(f"quaternion {q!r} is not unit length (norm {norm:.6f})")
+    if max(abs(arr[0]), abs(arr[2])) > QUATERNION_TOLERANCE * max(norm, 1.0):
+        raise ValueError(f"quaternion {q!r} is not a pure yaw about +y (x and z must be 0)")
+    theta = 2.0 * math.atan2(arr[1], arr[3])
+    return float(wrap_angle(math.pi - theta))
+
+
+def quaternion_from_heading(heading: float) -> list[float]:
+    """Habitat yaw quaternion ``[x, y, z, w]`` (w >= 0) facing our heading (radians)."""
+    theta = math.remainder(math.pi - float(heading), 2.0 * math.pi)  # (-pi, pi]
+    half = theta / 2.0
+    return [0.0, math.sin(half), 0.0, math.cos(half)]
