@@ -159,6 +159,8 @@ stages:
     cmd: python -m pipeline.stages.evaluate
     deps:
       - pipeline/stages/evaluate.py
+      - pipeline/evaluate_model.py
+      - pipeline/predict.py
       - pipeline/stages/train.py
       - pipeline/stages/common.py
       - pipeline/metrics
@@ -184,6 +186,8 @@ stages:
       - data/predictions
       - reports/figures/predictions
       - reports/waypoint_table.md:
+          cache: false
+      - reports/waypoint_metrics_detail.json:
           cache: false
     metrics:
       - reports/waypoint_metrics.json:

@@ -134,6 +134,7 @@ evaluate:
   figure_nodes: 6
   batch_size: 64
   decode: {k: 5, nms_rows: 5, nms_cols: 7, include_first: true}
+  bootstrap: {n_boot: 2000, level: 0.95}   # percentile CIs resampling scenes (headline) and nodes
 
 export:
   variant: obstacle_gradient

@@ -30,6 +30,7 @@ several NMS picks on one angle row to that row's argmax; here every given cell i
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any, Mapping, Sequence
 
@@ -239,6 +240,123 @@ def waypoint_metrics(
 
 
 # ----------------------------------------------------------------------------------------------
+# Per-node contributions and bootstrap confidence intervals
+
+#: The five metrics of the paper's Table III, in its column order.
+HEADLINE_KEYS = ("delta_abs", "pct_open", "avg_score", "chamfer", "hausdorff")
+
+
+@dataclasses.dataclass(frozen=True)
+class NodeContributions:
+    """Every headline metric as a ratio of per-node sums: ``metric = sum(num[i]) / sum(den[i])``.
+
+    ``num[key]`` / ``den[key]`` are (N,) float64 arrays in node order. This reproduces each
+    metric's own definition exactly on any multiset of nodes: ``pct_open`` pools waypoints
+    (num = 100 * open waypoints, den = waypoints), ``avg_score``/``chamfer``/``hausdorff`` average
+    over the nodes that have a value (den = 1 there, 0 elsewhere), ``delta_*`` over all nodes.
+    """
+
+    num: dict[str, np.ndarray]
+    den: dict[str, np.ndarray]
+
+    def __len__(self) -> int:
+        return len(next(iter(self.den.values())))
+
+    def metric(self, key: str, idx: np.ndarray | None = None) -> float:
+        """The metric on nodes ``idx`` (with repeats; all nodes if None); nan if the denominator is 0."""
+        num, den = self.num[key], self.den[key]
+        if idx is not None:
+            num, den = num[idx], den[idx]
+        d = float(den.sum())
+        return float(num.sum()) / d if d > 0 else math.nan
+
+
+def node_contributions(
+    pred_cells_per_node: Sequence[np.ndarray], arrays: Mapping[str, Any], dcvln_mirror: bool = False
+) -> NodeContributions:
+    """Per-node numerators and denominators of :data:`HEADLINE_KEYS` and ``delta_signed``."""
+    n = _check_arrays(pred_cells_per_node, arrays)
+    cells = [as_cells(c) for c in pred_cells_per_node]
+    gt = [np.asarray(t, dtype=np.float64).reshape(-1, 2) for t in arrays["target_positions"]]
+    counts = np.array([len(c) for c in cells], np.float64)
+    deltas = counts - np.array([len(g) for g in gt], np.float64)
+    n_open = np.array([float((np.asarray(m)[c[:, 0], c[:, 1]] == 1).sum()) for c, m in zip(cells, arrays["open_mask"])],
+                      np.float64).reshape(n)
+    score = np.array([node_score(c, t) for c, t in zip(cells, arrays["target"])], np.float64).reshape(n)
+    positions, headings = np.asarray(arrays["position"]), np.asarray(arrays["heading"])
+    ch = np.full(n, math.nan)
+    ha = np.full(n, math.nan)
+    for i, (c, g) in enumerate(zip(cells, gt)):
+        pred = predicted_positions(positions[i], float(headings[i]), c, dcvln_mirror=dcvln_mirror)
+        ch[i], ha[i] = chamfer_distance(pred, g), hausdorff_distance(pred, g)
+    ones = np.ones(n, np.float64)
+
+    def valued(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ok = ~np.isnan(v)
+        return np.where(ok, v, 0.0), ok.astype(np.float64)
+
+    num, den = {}, {}
+    num["delta_abs"], den["delta_abs"] = np.abs(deltas), ones
+    num["delta_signed"], den["delta_signed"] = deltas, ones.copy()
+    num["pct_open"], den["pct_open"] = 100.0 * n_open, counts
+    for key, v in (("avg_score", score), ("chamfer", ch), ("hausdorff", ha)):
+        num[key], den[key] = valued(v)
+    return NodeContributions(num, den)
+
+
+def bootstrap_metrics(
+    contrib: NodeContributions,
+    clusters: Sequence[object] | np.ndarray | None = None,
+    keys: Sequence[str] = HEADLINE_KEYS,
+    n_boot: int = 2000,
+    seed: int = 0,
+    level: float = 0.95,
+) -> dict[str, tuple[float, float, float]]:
+    """``{key: (estimate, low, high)}``: percentile bootstrap CIs of each metric.
+
+    Resamples nodes, or whole clusters (scenes: ``clusters`` holds each node's scene id) with
+    :func:`pipeline.metrics.bootstrap.bootstrap_ci`, and recomputes each metric's ratio of sums
+    on the drawn nodes, so every interval follows the metric's own definition. The same seed
+    gives the same draws for every key and every predictor (paired resamples).
+    """
+    from pipeline.metrics.bootstrap import bootstrap_ci
+
+    n = len(contrib)
+    idx = np.arange(n, dtype=np.float64)
+    out: dict[str, tuple[float, float, float]] = {}
+    for key in keys:
+        if n == 0 or contrib.den[key].sum() == 0:
+            out[key] = (math.nan, math.nan, math.nan)
+            continue
+        out[key] = bootstrap_ci(idx, clusters=clusters, n_boot=n_boot, seed=seed, level=level,
+                                statistic=lambda i, k=key: contrib.metric(k, i.astype(np.int64)))
+    return out
+
+
+def bootstrap_difference(
+    a: NodeContributions,
+    b: NodeContributions,
+    key: str,
+    clusters: Sequence[object] | np.ndarray | None = None,
+    n_boot: int = 2000,
+    seed: int = 0,
+    level: float = 0.95,
+) -> tuple[float, float, float]:
+    """Paired bootstrap CI of ``metric_a - metric_b`` on the same nodes (same draws for both)."""
+    from pipeline.metrics.bootstrap import bootstrap_ci
+
+    if len(a) != len(b):
+        raise ValueError(f"paired difference needs the same nodes: {len(a)} vs {len(b)}")
+    idx = np.arange(len(a), dtype=np.float64)
+
+    def diff(i: np.ndarray) -> float:
+        j = i.astype(np.int64)
+        return a.metric(key, j) - b.metric(key, j)
+
+    return bootstrap_ci(idx, clusters=clusters, n_boot=n_boot, seed=seed, level=level, statistic=diff)
+
+
+# ----------------------------------------------------------------------------------------------
 # Report: the paper's Table III layout
 
 #: Table III of the paper (val-unseen of the MP3D ground-truth graph), copied from the .tex.
@@ -259,11 +377,21 @@ def _fmt(value: Any) -> str:
     return f"{float(value):.2f}"
 
 
+def _fmt_ci(m: Mapping[str, Any], key: str) -> str:
+    """``value`` or ``value [low, high]`` when the row carries ``<key>_low`` / ``<key>_high``."""
+    lo, hi = m.get(f"{key}_low"), m.get(f"{key}_high")
+    if lo is None or hi is None:
+        return _fmt(m.get(key))
+    return f"{_fmt(m.get(key))} [{_fmt(lo)}, {_fmt(hi)}]"
+
+
 def format_table_markdown(
-    rows: Mapping[str, Mapping[str, Any]], include_published: bool = True, title: str | None = None
+    rows: Mapping[str, Mapping[str, Any]], include_published: bool = True, title: str | None = None,
+    notes: Sequence[str] = (),
 ) -> str:
     """Markdown table in the paper's Table III layout: one row per predictor.
 
+    A row with ``<key>_low`` / ``<key>_high`` shows ``value [low, high]`` (a confidence interval).
     The ``|Δ|`` column (pipes escaped) shows ``delta_abs``; the signed Δ (DC-VLN's coded value)
     of our rows is listed under the table. Published rows are appended, marked as not comparable.
     """
@@ -271,15 +399,17 @@ def format_table_markdown(
     sep = "|---|" + "---:|" * len(TABLE_COLUMNS)
     lines = ([f"**{title}**", ""] if title else []) + [header, sep]
     for name, m in rows.items():
-        lines.append(f"| {name} | " + " | ".join(_fmt(m.get(k)) for k, _ in TABLE_COLUMNS) + " |")
+        lines.append(f"| {name} | " + " | ".join(_fmt_ci(m, k) for k, _ in TABLE_COLUMNS) + " |")
     if include_published:
         for name, m in PUBLISHED_TABLE_III.items():
             lines.append(f"| {name} — *{PUBLISHED_NOTE}* | " + " | ".join(_fmt(m.get(k)) for k, _ in TABLE_COLUMNS) + " |")
     lines.append("")
-    notes = [f"{name}: signed Δ = {_fmt(m.get('delta_signed'))}, nodes = {m.get('num_nodes', '–')}, "
-             f"waypoints = {m.get('num_waypoints', '–')}" for name, m in rows.items()]
+    count_notes = [f"{name}: signed Δ = {_fmt(m.get('delta_signed'))}, nodes = {m.get('num_nodes', '–')}, "
+                   f"waypoints = {m.get('num_waypoints', '–')}" for name, m in rows.items()]
     lines += [r"\|Δ\| = mean \|#pred − #GT\|; DC-VLN's eval codes Δ signed (mean #pred − #GT), given here:", ""]
-    lines += [f"- {n}" for n in notes]
+    lines += [f"- {n}" for n in count_notes]
+    if notes:
+        lines += [""] + list(notes)
     if include_published:
         lines += ["", f"Rows marked *{PUBLISHED_NOTE}* are the paper's Table III (val-unseen of the MP3D ground-truth "
                   "graph); they were measured on other scenes and data and are not comparable with ours."]

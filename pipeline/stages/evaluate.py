@@ -1,10 +1,14 @@
-"""Stage ``evaluate``: every predictor on val_unseen with DC-VLN's waypoint metrics.
+"""Stage ``evaluate``: every predictor on val_unseen with DC-VLN's waypoint metrics and bootstrap CIs.
 
 Rows (the paper's Table III layout): our predictor on the gradient map with the
 linear-reachability mask; the same without the mask; our model trained and masked on the
 fixed-height map; the DC-VLN/ETPNav-style depth-input baseline (no mask, as in DC-VLN); the
-learning-free reference. Writes reports/waypoint_metrics.json (DVC metrics),
-reports/waypoint_table.md, data/predictions/val_unseen.parquet and figures; logs one MLflow run.
+learning-free reference. Every metric carries a percentile bootstrap CI resampling scenes
+(headline) and one resampling nodes (detail). Writes reports/waypoint_metrics.json (DVC metrics:
+the five metrics and their scene-CI bounds per row), reports/waypoint_metrics_detail.json (all
+metrics, both CIs, paired differences of the paper's claims, DC-VLN-mirror geometry, the
+published rows), reports/waypoint_table.md, data/predictions/val_unseen.parquet and figures;
+logs one MLflow run. :func:`run` does it for any table (the ``evaluate_holdout`` stage).
 """
 
 from __future__ import annotations
@@ -12,27 +16,23 @@ from __future__ import annotations
 import dataclasses
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
-import torch
 
+from pipeline.evaluate_model import (BootstrapConfig, Scored, checkpoint_logits, difference_notes, headline,
+                                     model_logits, paired_differences, score_logits)
 from pipeline.io import write_json, write_text
-from pipeline.metrics.waypoint import format_table_markdown, waypoint_metrics
+from pipeline.metrics.waypoint import PUBLISHED_NOTE, PUBLISHED_TABLE_III, format_table_markdown
 from pipeline.model.decoding import DecodeConfig
-from pipeline.model.datamodule import DataConfig, WaypointDataset
-from pipeline.model.lightning_module import load_predictor
-from pipeline.model.reference import reference_logits
 from pipeline.params import build, section
-from pipeline.predictions import predictions_from_logits, write_predictions
-from pipeline.stages.common import derived_seed, global_seed, print_summary, stage_params
-from pipeline.stages.train import tracking_uri, variant_config
+from pipeline.predictions import write_predictions
+from pipeline.stages.common import derived_seed, global_seed, print_summary, progress, stage_params
+from pipeline.stages.train import tracking_uri
 from pipeline.waypoint_table import load_waypoint_arrays
 
 SPLIT = "val_unseen"
-METRICS_PATH = Path("reports/waypoint_metrics.json")
-TABLE_PATH = Path("reports/waypoint_table.md")
-PREDICTIONS_PATH = Path(f"data/predictions/{SPLIT}.parquet")
-FIGURES_DIR = Path("reports/figures/predictions")
+MODELS_DIR = Path("models")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,6 +40,21 @@ class EvaluateStage:
     decode: DecodeConfig = DecodeConfig()
     figure_nodes: int = 6
     batch_size: int = 64
+    bootstrap: BootstrapConfig = BootstrapConfig()
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalPaths:
+    """Inputs and outputs of one evaluation (the defaults are the ``evaluate`` stage's)."""
+
+    table: Path = Path(f"data/waypoints/{SPLIT}.parquet")
+    panorama_root: Path = Path(".")
+    metrics: Path = Path("reports/waypoint_metrics.json")
+    detail: Path = Path("reports/waypoint_metrics_detail.json")
+    table_md: Path = Path("reports/waypoint_table.md")
+    predictions: Path = Path(f"data/predictions/{SPLIT}.parquet")
+    figures: Path = Path("reports/figures/predictions")
+    name: str = SPLIT  # table title, MLflow run name suffix and metric prefix
 
 
 # row key -> (label, trained variant or None, reachability-mask map key or None)
@@ -50,76 +65,97 @@ ROWS = {
     "depth_baseline": ("Depth input (DC-VLN/ETPNav style)", "depth", None),
     "reference": ("Learning-free reference (free sectors)", None, "obstacle_gradient"),
 }
+# the paper's claims as paired differences (obstacle-map input vs depth input; the mask)
+CLAIMS = (("ours_gradient", "depth_baseline"), ("ours_gradient", "ours_no_mask"),
+          ("ours_gradient", "ours_fixed_height"), ("ours_gradient", "reference"))
 
 
-@torch.no_grad()
-def predict_logits(model: torch.nn.Module, dataset: WaypointDataset, batch_size: int) -> np.ndarray:
-    """(N, 120, 12) logits of a model over a dataset, in dataset order."""
-    model.eval()
-    out = []
-    for start in range(0, len(dataset), batch_size):
-        xs = torch.stack([dataset[i]["input"] for i in range(start, min(start + batch_size, len(dataset)))])
-        out.append(model(xs).float().numpy())
-    return np.concatenate(out) if out else np.zeros((0, 120, 12), np.float32)
-
-
-def main() -> None:
-    params = stage_params()
+def run(params: dict[str, Any], paths: EvalPaths = EvalPaths(), stage_name: str = "evaluate") -> dict[str, Scored]:
+    """Score every row of :data:`ROWS` on ``paths.table`` and write every report of ``paths``."""
     stage = build(EvaluateStage, section(params, "evaluate"), "evaluate")
-    arrays = load_waypoint_arrays(f"data/waypoints/{SPLIT}.parquet")
+    seed = derived_seed(global_seed(params), "evaluate-bootstrap")
+    arrays = load_waypoint_arrays(paths.table)
     logits_cache: dict[str, np.ndarray] = {}
-    metrics: dict[str, dict] = {}
-    records = []
-    cells_by_row: dict[str, list] = {}
-    for key, (label, variant, mask_key) in ROWS.items():
+    scored: dict[str, Scored] = {}
+    for key, (label, variant, mask_key) in progress(ROWS.items(), f"{stage_name} rows", len(ROWS)):
         if variant is None:
-            logits = np.stack([reference_logits(m) for m in arrays["obstacle_gradient"]]) if len(arrays["scene_id"]) else np.zeros((0, 120, 12))
+            logits, _ = model_logits("reference", arrays, "gradient")
         else:
             if variant not in logits_cache:
-                cfg = variant_config(params, variant)
-                model = load_predictor(Path("models") / variant / "best.ckpt")
-                logits_cache[variant] = predict_logits(model, WaypointDataset(arrays, cfg.data), stage.batch_size)
+                logits_cache[variant], _ = checkpoint_logits(MODELS_DIR / variant / "best.ckpt", arrays,
+                                                             stage.batch_size, paths.panorama_root)
             logits = logits_cache[variant]
-        preds = predictions_from_logits(key, arrays, logits, mask_key, stage.decode)
-        records.extend(preds)
-        cells = [p.cells for p in preds]
-        cells_by_row[label] = cells
-        metrics[key] = {"label": label, **waypoint_metrics(cells, arrays)}
-        metrics[key]["dcvln_mirror"] = {k: waypoint_metrics(cells, arrays, dcvln_mirror=True)[k] for k in ("chamfer", "hausdorff")}
-    write_predictions(PREDICTIONS_PATH, records)
-    write_json(METRICS_PATH, metrics)
-    table = format_table_markdown({m["label"]: m for m in metrics.values()},
-                                  title=f"Waypoint predictors on {SPLIT} ({metrics['ours_gradient']['num_nodes']} nodes)")
-    write_text(TABLE_PATH, table + "\n")
+        scored[key] = score_logits(key, label, arrays, logits, mask_key, stage.decode, stage.bootstrap, seed)
+    diffs = paired_differences(scored, CLAIMS, arrays, stage.bootstrap, seed)
+    write_predictions(paths.predictions, [r for s in scored.values() for r in s.records])
     n = len(arrays["scene_id"])
+    scenes = int(len(set(arrays["scene_id"].tolist())))
+    write_json(paths.metrics, {"num_nodes": n, "num_scenes": scenes, **{k: headline(s.metrics) for k, s in scored.items()}})
+    write_json(paths.detail, {
+        "table": str(paths.table), "num_nodes": n, "num_scenes": scenes,
+        "bootstrap": {**dataclasses.asdict(stage.bootstrap), "seed": seed,
+                      "ci_scene": "percentile CI, scenes resampled with replacement (headline)",
+                      "ci_node": "percentile CI, nodes resampled with replacement (ignores within-scene correlation)"},
+        "rows": {k: s.metrics for k, s in scored.items()},
+        "paired_differences": diffs,
+        "published_table_iii": {"note": PUBLISHED_NOTE, "rows": PUBLISHED_TABLE_III},
+    })
+    level = 100 * stage.bootstrap.level
+    notes = [f"Values are `estimate [low, high]`: {level:.0f} % percentile bootstrap over the {scenes} scenes "
+             f"({stage.bootstrap.n_boot} draws; node-resampled CIs in `{paths.detail.name}`).", ""]
+    table = format_table_markdown({s.label: {**s.metrics, **headline(s.metrics)} for s in scored.values()},
+                                  title=f"Waypoint predictors on {paths.name} ({n} nodes, {scenes} scenes)",
+                                  notes=notes + difference_notes(diffs, stage.bootstrap.level))
+    write_text(paths.table_md, table + "\n")
     if n and stage.figure_nodes > 0:
         from pipeline.viz.predictions import save_prediction_figures
 
         rng = np.random.default_rng(derived_seed(global_seed(params), "evaluate-figures"))
         idx = sorted(rng.choice(n, size=min(stage.figure_nodes, n), replace=False).tolist())
-        save_prediction_figures(FIGURES_DIR, arrays, cells_by_row, idx)
-    _log_mlflow(metrics, stage)
+        save_prediction_figures(paths.figures, arrays, {s.label: [r.cells for r in s.records] for s in scored.values()}, idx)
+    _log_mlflow(scored, diffs, stage, paths, stage_name)
     print(table)
-    print_summary("evaluate", {k: f"%Open {m['pct_open']:.1f}, Avg_Score {m['avg_score']:.2f}, d_C {m['chamfer']:.2f}"
-                               for k, m in metrics.items()})
+    print_summary(stage_name, {k: f"%Open {s.metrics['pct_open']:.1f} [{s.metrics['ci_scene']['pct_open']['low']:.1f}, "
+                                  f"{s.metrics['ci_scene']['pct_open']['high']:.1f}], Avg_Score {s.metrics['avg_score']:.2f} "
+                                  f"[{s.metrics['ci_scene']['avg_score']['low']:.2f}, {s.metrics['ci_scene']['avg_score']['high']:.2f}]"
+                               for k, s in scored.items()})
+    return scored
 
 
-def _log_mlflow(metrics: dict, stage: EvaluateStage) -> None:
+def main() -> None:
+    run(stage_params())
+
+
+def _log_mlflow(scored: dict[str, Scored], diffs: dict, stage: EvaluateStage, paths: EvalPaths, stage_name: str) -> None:
     import mlflow
 
     from pipeline.model.train import git_commit
 
     mlflow.set_tracking_uri(tracking_uri())
     mlflow.set_experiment("waypoint_predictor")
-    with mlflow.start_run(run_name=f"{os.environ.get('DVC_EXP_NAME') or 'workspace'}:evaluate"):
-        mlflow.set_tags({"stage": "evaluate", "git_commit": git_commit(), "dvc_exp_name": os.environ.get("DVC_EXP_NAME", "")})
+    with mlflow.start_run(run_name=f"{os.environ.get('DVC_EXP_NAME') or 'workspace'}:{stage_name}"):
+        mlflow.set_tags({"stage": stage_name, "eval_set": paths.name, "git_commit": git_commit(),
+                         "dvc_exp_name": os.environ.get("DVC_EXP_NAME", "")})
         mlflow.log_params({f"decode.{k}": v for k, v in dataclasses.asdict(stage.decode).items()})
-        for key, m in metrics.items():
-            mlflow.log_metrics({f"{key}/{k}": float(v) for k, v in m.items() if isinstance(v, (int, float)) and np.isfinite(v)})
-        for p in (METRICS_PATH, TABLE_PATH):
+        mlflow.log_params({f"bootstrap.{k}": v for k, v in dataclasses.asdict(stage.bootstrap).items()})
+        for key, s in scored.items():
+            m = s.metrics
+            vals = {f"{key}/{k}": v for k, v in m.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
+            for kind in ("ci_scene", "ci_node"):
+                for metric, ci in m[kind].items():
+                    vals[f"{key}/{metric}_{kind}_low"] = ci["low"]
+                    vals[f"{key}/{metric}_{kind}_high"] = ci["high"]
+            mlflow.log_metrics({k: float(v) for k, v in vals.items() if np.isfinite(v)})
+        for pair, row in diffs.items():
+            a, b = pair.split(" - ")
+            for metric, d in row.items():
+                for part in ("difference", "low", "high"):
+                    if np.isfinite(d[part]):
+                        mlflow.log_metric(f"diff/{a}-{b}/{metric}_{part}", float(d[part]))
+        for p in (paths.metrics, paths.detail, paths.table_md):
             mlflow.log_artifact(str(p))
-        if FIGURES_DIR.is_dir():
-            mlflow.log_artifacts(str(FIGURES_DIR), artifact_path="figures")
+        if paths.figures.is_dir():
+            mlflow.log_artifacts(str(paths.figures), artifact_path="figures")
 
 
 if __name__ == "__main__":

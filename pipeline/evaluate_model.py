@@ -1,0 +1,249 @@
+"""Score any waypoint predictor on any waypoint table: library code of the ``evaluate`` stages
+and the one-command CLI ``python -m pipeline.evaluate_model`` (``owp-evaluate``).
+
+A predictor is a Lightning checkpoint (``models/<variant>/best.ckpt``: its own config says which
+input it reads), an exported obstacle-map model (``models/export/predictor.{onnx,pt2}``) or
+``reference`` (the learning-free free-sector reference). Its logits are decoded (optional
+linear-reachability mask, NMS) and scored with DC-VLN's waypoint metrics plus percentile
+bootstrap 95 % CIs that resample **scenes** (nodes of a scene are not independent) and, as a
+second reading, nodes:
+
+```bash
+python -m pipeline.evaluate_model --model models/export/predictor.onnx \
+    --table data/holdout/data/waypoints/holdout.parquet --out reports/x.json
+```
+
+No retraining and no DVC: a user with a trained model and a new scene set (run the data stages,
+or the ``holdout_data`` stage, on it) gets the metrics in one command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from pipeline.io import InputError
+from pipeline.metrics.waypoint import (HEADLINE_KEYS, NodeContributions, bootstrap_difference, bootstrap_metrics,
+                                       node_contributions, waypoint_metrics)
+from pipeline.model.decoding import DecodeConfig
+from pipeline.predictions import NodePrediction, predictions_from_logits
+
+MODEL_SUFFIXES = (".ckpt", ".onnx", ".pt2")
+REFERENCE = "reference"
+
+
+@dataclasses.dataclass(frozen=True)
+class BootstrapConfig:
+    """Percentile bootstrap settings (``evaluate.bootstrap``): draws and confidence level."""
+
+    n_boot: int = 2000
+    level: float = 0.95
+
+    def validate(self) -> None:
+        if self.n_boot < 1:
+            raise ValueError(f"n_boot must be >= 1, got {self.n_boot}")
+        if not 0.0 < self.level < 1.0:
+            raise ValueError(f"level must be in (0, 1), got {self.level}")
+
+
+@dataclasses.dataclass
+class Scored:
+    """One predictor scored on one table: decoded records, per-node contributions, metrics."""
+
+    key: str
+    label: str
+    records: list[NodePrediction]
+    contributions: NodeContributions
+    metrics: dict[str, Any]  # waypoint_metrics + ci_scene / ci_node + dcvln_mirror
+
+
+def _batched(fn, x: np.ndarray, batch_size: int) -> np.ndarray:
+    out = [fn(x[s : s + batch_size]) for s in range(0, len(x), batch_size)]
+    return np.concatenate(out).astype(np.float32) if out else np.zeros((0, 120, 12), np.float32)
+
+
+def checkpoint_logits(ckpt: str | Path, arrays: Mapping[str, Any], batch_size: int = 64,
+                      panorama_root: str | Path = ".") -> tuple[np.ndarray, str]:
+    """``(N, 120, 12)`` logits of a training checkpoint over a table and the input it reads.
+
+    The checkpoint's own data config picks the input (gradient / height map or the depth
+    panorama; depth follows the table's ``panorama_path`` relative to ``panorama_root``).
+    """
+    import torch
+
+    from pipeline.model.datamodule import WaypointDataset
+    from pipeline.model.lightning_module import config_from_dict, load_checkpoint, load_predictor
+
+    model = load_predictor(ckpt)  # InputError on a missing, corrupt or mismatched checkpoint
+    config = config_from_dict(load_checkpoint(ckpt)["hyper_parameters"]["config"], source=str(ckpt))
+    data = dataclasses.replace(config.data, panorama_root=str(panorama_root))
+    dataset = WaypointDataset(arrays, data)  # type: ignore[arg-type]
+    out = []
+    with torch.no_grad():
+        for start in range(0, len(dataset), batch_size):
+            xs = torch.stack([dataset[i]["input"] for i in range(start, min(start + batch_size, len(dataset)))])
+            out.append(model(xs).float().numpy())
+    logits = np.concatenate(out) if out else np.zeros((0, 120, 12), np.float32)
+    return logits, config.data.input
+
+
+def model_logits(model: str | Path, arrays: Mapping[str, Any], input_map: str = "gradient", batch_size: int = 64,
+                 panorama_root: str | Path = ".") -> tuple[np.ndarray, str]:
+    """Logits of any predictor (checkpoint, ``.onnx`` / ``.pt2`` export or ``reference``) and its input.
+
+    Exported models and the reference read the ``obstacle_<input_map>`` column; a checkpoint
+    reads what it was trained on.
+    """
+    if input_map not in ("gradient", "height"):
+        raise InputError(f"--input: expected gradient or height, got {input_map!r}")
+    maps = np.asarray(arrays[f"obstacle_{input_map}"])
+    if str(model) == REFERENCE:
+        from pipeline.model.reference import reference_logits
+
+        return (np.stack([reference_logits(m) for m in maps]).astype(np.float32) if len(maps)
+                else np.zeros((0, 120, 12), np.float32)), input_map
+    path = Path(model)
+    if path.suffix.lower() not in MODEL_SUFFIXES:
+        raise InputError(f"model {path}: expected a .ckpt, .onnx or .pt2 file, or '{REFERENCE}'")
+    if path.suffix.lower() == ".ckpt":
+        return checkpoint_logits(path, arrays, batch_size, panorama_root)
+    from pipeline.predict import WaypointPredictor
+
+    wp = WaypointPredictor(path)
+    return _batched(wp.logits, maps.astype(np.float32), batch_size), input_map
+
+
+def _ci_dict(cis: Mapping[str, tuple[float, float, float]]) -> dict[str, dict[str, float]]:
+    return {k: {"low": lo, "high": hi} for k, (_, lo, hi) in cis.items()}
+
+
+def score_logits(key: str, label: str, arrays: Mapping[str, Any], logits: np.ndarray, mask_key: str | None,
+                 decode: DecodeConfig, boot: BootstrapConfig, seed: int) -> Scored:
+    """Decode logits and score them: metrics, scene and node bootstrap CIs, DC-VLN mirror geometry."""
+    records = predictions_from_logits(key, arrays, logits, mask_key, decode)
+    cells = [r.cells for r in records]
+    metrics: dict[str, Any] = {"label": label, **waypoint_metrics(cells, arrays)}
+    contrib = node_contributions(cells, arrays)
+    scenes = np.asarray(arrays["scene_id"], dtype=object)
+    metrics["num_scenes"] = int(len(set(scenes.tolist())))
+    metrics["ci_level"] = boot.level
+    metrics["ci_scene"] = _ci_dict(bootstrap_metrics(contrib, scenes, HEADLINE_KEYS, boot.n_boot, seed, boot.level))
+    metrics["ci_node"] = _ci_dict(bootstrap_metrics(contrib, None, HEADLINE_KEYS, boot.n_boot, seed, boot.level))
+    mirror = waypoint_metrics(cells, arrays, dcvln_mirror=True)
+    metrics["dcvln_mirror"] = {k: mirror[k] for k in ("chamfer", "hausdorff")}
+    return Scored(key, label, records, contrib, metrics)
+
+
+def headline(m: Mapping[str, Any]) -> dict[str, float]:
+    """The DVC-metrics view of one row: the five Table III metrics and their scene-CI bounds."""
+    out: dict[str, float] = {}
+    for k in HEADLINE_KEYS:
+        out[k] = m[k]
+        out[f"{k}_low"] = m["ci_scene"][k]["low"]
+        out[f"{k}_high"] = m["ci_scene"][k]["high"]
+    return out
+
+
+def paired_differences(scored: Mapping[str, Scored], pairs: Sequence[tuple[str, str]], arrays: Mapping[str, Any],
+                       boot: BootstrapConfig, seed: int, keys: Sequence[str] = ("pct_open", "avg_score")) -> dict:
+    """Scene-bootstrap CIs of ``a - b`` for row pairs (a claim holds only if its CI excludes 0)."""
+    scenes = np.asarray(arrays["scene_id"], dtype=object)
+    out: dict[str, dict] = {}
+    for a, b in pairs:
+        if a not in scored or b not in scored:
+            continue
+        row = {}
+        for k in keys:
+            est, lo, hi = bootstrap_difference(scored[a].contributions, scored[b].contributions, k, scenes,
+                                               boot.n_boot, seed, boot.level)
+            verdict = "tie" if (math.isnan(lo) or lo <= 0.0 <= hi) else (f"{a} higher" if lo > 0 else f"{b} higher")
+            row[k] = {"difference": est, "low": lo, "high": hi, "verdict": verdict}
+        out[f"{a} - {b}"] = row
+    return out
+
+
+def difference_notes(diffs: Mapping[str, Mapping[str, Mapping[str, Any]]], level: float) -> list[str]:
+    """Markdown lines stating each paired difference with its scene-bootstrap interval."""
+    if not diffs:
+        return []
+    lines = [f"Paired differences, scene-bootstrap {100 * level:.0f} % CI (a tie when the interval contains 0):", ""]
+    for pair, row in diffs.items():
+        parts = [f"{k} {v['difference']:+.2f} [{v['low']:+.2f}, {v['high']:+.2f}] ({v['verdict']})" for k, v in row.items()]
+        lines.append(f"- {pair}: " + "; ".join(parts))
+    return lines
+
+
+def evaluate_model(model: str | Path, table: str | Path, mask: str = "input", input_map: str = "gradient",
+                   decode: DecodeConfig = DecodeConfig(), boot: BootstrapConfig = BootstrapConfig(), seed: int = 0,
+                   batch_size: int = 64, panorama_root: str | Path | None = None) -> dict[str, Any]:
+    """Metrics (with CIs) of one predictor on one waypoint table; see the module docstring.
+
+    ``mask``: ``input`` (the map the model reads; none for depth input), ``none``, ``gradient``
+    or ``height``. ``panorama_root`` defaults to the folder that holds ``data/`` above the table
+    (the table stores repo-relative panorama paths).
+    """
+    from pipeline.waypoint_table import load_waypoint_arrays
+
+    arrays = load_waypoint_arrays(table)
+    root = panorama_root if panorama_root is not None else _default_root(Path(table))
+    logits, kind = model_logits(model, arrays, input_map, batch_size, root)
+    if mask == "input":
+        mask_key = None if kind == "depth" else f"obstacle_{kind}"
+    elif mask == "none":
+        mask_key = None
+    elif mask in ("gradient", "height"):
+        mask_key = f"obstacle_{mask}"
+    else:
+        raise InputError(f"--mask: expected input, none, gradient or height, got {mask!r}")
+    scored = score_logits(Path(str(model)).stem, str(model), arrays, logits, mask_key, decode, boot, seed)
+    return {"model": str(model), "table": str(table), "input": kind, "mask": mask_key or "none",
+            "decode": dataclasses.asdict(decode), "n_boot": boot.n_boot, **scored.metrics}
+
+
+def _default_root(table: Path) -> Path:
+    """The folder above ``data/`` in the table's path (``.`` if there is none)."""
+    parts = table.resolve().parts
+    if "data" in parts:
+        i = len(parts) - 1 - parts[::-1].index("data")
+        return Path(*parts[:i]) if i else Path(".")
+    return Path(".")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI: ``--model M --table T --out OUT.json`` (see the module docstring)."""
+    from pipeline.io import write_json
+
+    ap = argparse.ArgumentParser(description="Waypoint metrics (with bootstrap CIs) of one predictor on one waypoint table.")
+    ap.add_argument("--model", required=True, help="models/<v>/best.ckpt, predictor.onnx / .pt2, or 'reference'")
+    ap.add_argument("--table", required=True, help="a waypoint table, e.g. data/waypoints/val_unseen.parquet")
+    ap.add_argument("--out", required=True, help="metrics JSON to write")
+    ap.add_argument("--mask", default="input", choices=("input", "none", "gradient", "height"))
+    ap.add_argument("--input", default="gradient", choices=("gradient", "height"),
+                    help="obstacle map fed to an exported model or the reference")
+    ap.add_argument("--panorama-root", default=None, help="folder the table's panorama paths are relative to")
+    ap.add_argument("--k", type=int, default=DecodeConfig.k, help="waypoints per node (NMS top-K)")
+    ap.add_argument("--n-boot", type=int, default=BootstrapConfig.n_boot)
+    ap.add_argument("--seed", type=int, default=0, help="bootstrap seed")
+    args = ap.parse_args(argv)
+    decode = dataclasses.replace(DecodeConfig(), k=args.k)
+    decode.validate()
+    boot = BootstrapConfig(n_boot=args.n_boot)
+    boot.validate()
+    result = evaluate_model(args.model, args.table, args.mask, args.input, decode, boot, args.seed,
+                            panorama_root=args.panorama_root)
+    write_json(args.out, result)
+    ci = result["ci_scene"]
+    print(f"{args.model} on {args.table} ({result['num_nodes']} nodes, {result['num_scenes']} scenes), "
+          f"scene-bootstrap {100 * boot.level:.0f} % CI:")
+    for k in HEADLINE_KEYS:
+        print(f"  {k}: {result[k]:.3f} [{ci[k]['low']:.3f}, {ci[k]['high']:.3f}]")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
