@@ -1,0 +1,452 @@
+"""The ``grounded`` policy: an OFFLINE heuristic navigator with ORACLE semantics (no MLLM).
+
+Reported as "grounded (offline heuristic, oracle semantics)", never as an MLLM result. It
+exists so ``dvc repro`` needs no API key and so the prompt ablations run offline: it reads the
+same state the prompt is built from and uses only what the prompt contains under the active
+:class:`~pipeline.nav.prompt.PromptSwitches`.
+
+**Instruction** (:func:`parse_instruction`): split into clauses (sentences, commas, "and",
+"then"); each clause is read with a synonym table of the room types and landmark categories of
+``pipeline/scenes/semantics.py`` (plus common R2R words: couch, refrigerator, oven, restroom,
+corridor, ...). The result is an ordered list of sub-goals:
+
+* ``exit``   "leave / exit / walk out of the bedroom": be in a different room.
+* ``room``   "enter / go into / walk down the kitchen": be in that room type ("the other
+  bedroom": in a bedroom again after having left one).
+* ``object`` "past / by the sofa": be at a node whose view shows the object (soft: skipped
+  once a later sub-goal is met).
+* ``stairs`` "up / down the stairs (ramp)": climb / descend until no option goes further.
+* ``distance`` "walk forward about 3 metres" (label-free scenes): walk that far (soft).
+* ``stop``   the last clause: "stop next to the fridge in the kitchen", "stop in the bathroom",
+  "wait at the top of the stairs", or a bare "stop".
+
+Turn words ("turn left", "bear right", "turn around", "go straight") attach to the next
+sub-goal and bias the first decision after the previous one is met (and the first step).
+
+**Decision** at each step (:meth:`GroundedPolicy.decide`):
+
+1. Update progress: the current node's room (``state.current_room``) and the objects its view
+   showed when it was an option (remembered, as the History images show it) satisfy sub-goals in
+   order; soft sub-goals are skipped when the next hard one is met.
+2. STOP when every sub-goal is met (the final landmark/room is reached) or at the last allowed
+   decision (``max_decisions``).
+3. Score each current option: how well its oracle room/labels match the next sub-goals
+   (3 / 1.5 / 0.75 for the next three; weakly also a room's typical objects for a room word,
+   and the typical room of an object word), the active turn word, a small forward-continuation bias and, **only with VisitInfo
+   on**, +2 for unvisited / -2 for visited options (with VisitInfo off the prompt does not say
+   which options are visited, so neither the flag nor the trajectory is used).
+4. **Only with TopoGraph on** may it choose a node that is not a current option (the prompt's
+   other allowed targets: Supplementary / visited TopoGraph places): when no option shows any
+   upcoming sub-goal, a remembered node that does (backtracking to it), else -- with VisitInfo
+   on and every option visited -- the nearest unvisited node over the graph. Without TopoGraph it
+   only chooses among the current options.
+
+Ties break by option order, so the policy is deterministic. Per-episode memory (progress, what
+each node's view showed) is keyed by the episode's ``TopoGraph`` object, so one policy may serve
+several episodes, also from several threads.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+import threading
+import weakref
+from typing import TYPE_CHECKING, Any, Sequence
+
+import numpy as np
+
+from pipeline.nav.policies.base import Decision, empty_usage
+
+if TYPE_CHECKING:  # pragma: no cover
+    from pipeline.nav.prompt import NavigatorState, Prompt, PromptSwitches
+
+NAME = "grounded (offline heuristic, oracle semantics)"
+
+# Words -> category of pipeline/scenes/semantics.py (longest phrase wins at each position).
+OBJECT_SYNONYMS: dict[str, tuple[str, ...]] = {
+    "table": ("table", "dining table", "kitchen table"),
+    "chair": ("chair", "chairs", "stool", "dining chair"),
+    "bed": ("bed", "beds"),
+    "sofa": ("sofa", "couch", "settee", "sofas", "couches"),
+    "armchair": ("armchair", "arm chair", "easy chair", "recliner"),
+    "coffee_table": ("coffee table", "low table"),
+    "nightstand": ("nightstand", "night stand", "bedside table", "night table"),
+    "wardrobe": ("wardrobe", "closet", "armoire"),
+    "dresser": ("dresser", "chest of drawers", "drawers"),
+    "desk": ("desk", "writing desk"),
+    "bookshelf": ("bookshelf", "bookcase", "book shelf", "shelves", "shelf", "bookshelves"),
+    "counter": ("counter", "kitchen counter", "countertop", "counters", "island", "kitchen island"),
+    "stove": ("stove", "cooker", "oven", "range"),
+    "fridge": ("fridge", "refrigerator"),
+    "sink": ("sink", "basin", "washbasin"),
+    "toilet": ("toilet",),
+    "bathtub": ("bathtub", "tub", "bath tub", "bath"),
+    "mirror": ("mirror",),
+    "tv_stand": ("tv stand", "tv cabinet", "tv table", "media console", "entertainment center"),
+    "tv": ("tv", "television", "tv screen"),
+    "cabinet": ("cabinet", "cupboard", "cabinets", "cupboards"),
+    "plant": ("plant", "potted plant", "plants", "houseplant"),
+    "lamp": ("lamp", "floor lamp", "lamps"),
+}
+ROOM_SYNONYMS: dict[str, tuple[str, ...]] = {
+    "living_room": ("living room", "lounge", "family room", "sitting room", "living area", "tv room"),
+    "kitchen": ("kitchen",),
+    "dining_room": ("dining room", "dining area"),
+    "bedroom": ("bedroom", "bed room", "guest room", "master bedroom"),
+    "bathroom": ("bathroom", "restroom", "washroom", "bath room"),
+    "office": ("office", "study", "study room"),
+    "hallway": ("hallway", "hall", "corridor", "passage", "hallways"),
+    "stairwell": ("stairwell", "staircase", "stair well"),
+}
+# Objects that make a room recognisable in a view (weak evidence for room sub-goals).
+ROOM_OBJECTS: dict[str, tuple[str, ...]] = {
+    "kitchen": ("stove", "fridge", "counter", "sink"),
+    "bedroom": ("bed", "nightstand", "wardrobe", "dresser"),
+    "bathroom": ("toilet", "bathtub", "sink", "mirror"),
+    "living_room": ("sofa", "tv", "tv_stand", "coffee_table", "armchair"),
+    "dining_room": ("table", "chair"),
+    "office": ("desk", "bookshelf"),
+    "hallway": (),
+    "stairwell": ("stairs",),
+}
+
+_EXIT = re.compile(r"\b(leave|leaving|exit|exiting|walk out of|go out of|step out of|get out of|come out of|out of)\s+(the\s+)?")
+_UP = re.compile(r"\b(up the (stairs|steps|staircase|ramp)|upstairs|climb|ascend|up)\b")
+_DOWN = re.compile(r"\b(down the (stairs|steps|staircase|ramp)|downstairs|descend|down)\b")
+_STAIRS = re.compile(r"\b(stairs|steps|staircase|stairway|upstairs|downstairs|ramp)\b")
+_METRES = re.compile(r"(\d+(?:\.\d+)?)\s*(metres|meters|metre|meter|m)\b")
+_STOP = re.compile(r"^(stop|wait|halt|end|finish)\b|\b(stop|wait)\b")
+_TURNS = (
+    (re.compile(r"\b(turn|go|head|spin)\s+(all the way\s+)?around\b|\bturn back\b|\bturn 180\b"), "around"),
+    (re.compile(r"\b(bear|veer|slightly|slight)\b.*\bleft\b|\bleft\b.*\bslightly\b"), "slight_left"),
+    (re.compile(r"\b(bear|veer|slightly|slight)\b.*\bright\b|\bright\b.*\bslightly\b"), "slight_right"),
+    (re.compile(r"\bleft\b"), "left"),
+    (re.compile(r"\bright\b"), "right"),
+    (re.compile(r"\b(straight|forward|ahead)\b"), "straight"),
+)
+#: preferred relative angle of each turn word (radians, clockwise from the heading)
+TURN_ANGLES = {"straight": 0.0, "slight_right": math.pi / 4, "right": math.pi / 2, "around": math.pi,
+               "left": -math.pi / 2, "slight_left": -math.pi / 4}
+_SPLIT = re.compile(r"[.;!?]|,|\band then\b|\bthen\b|\band\b|\bafter that\b|\bonce\b|\buntil\b")
+
+
+def _phrase_table() -> list[tuple[str, str, str]]:
+    out = [(p, "room", c) for c, ps in ROOM_SYNONYMS.items() for p in ps]
+    out += [(p, "object", c) for c, ps in OBJECT_SYNONYMS.items() for p in ps]
+    return sorted(out, key=lambda t: -len(t[0]))
+
+
+_PHRASES = _phrase_table()
+
+
+def find_mentions(text: str) -> list[tuple[int, str, str]]:
+    """``(position, kind, category)`` of every room/object word in lower-case ``text``, in order.
+
+    Longest phrase first, non-overlapping ("coffee table" is one coffee_table, not a table).
+    """
+    taken = np.zeros(len(text) + 1, bool)
+    found = []
+    for phrase, kind, cat in _PHRASES:
+        for m in re.finditer(r"\b" + re.escape(phrase) + r"\b", text):
+            if taken[m.start():m.end()].any():
+                continue
+            taken[m.start():m.end()] = True
+            found.append((m.start(), kind, cat))
+    return sorted(found)
+
+
+@dataclasses.dataclass
+class SubGoal:
+    """One step of the parsed instruction (see the module docstring)."""
+
+    kind: str  # exit | room | object | stairs | distance | stop
+    target: str | None = None  # room type / object category / "up" / "down"
+    room: str | None = None  # stop: the room named with the stop landmark
+    other: bool = False  # room: "the other <room>" (must leave and re-enter that room type)
+    metres: float = 0.0  # distance
+    stairs_end: str | None = None  # stop: "top" | "bottom"
+    turn: str | None = None  # turn word that precedes this sub-goal
+
+    @property
+    def soft(self) -> bool:
+        """Sub-goals that may be skipped once a later one is met."""
+        return self.kind in ("object", "distance")
+
+
+def parse_instruction(instruction: str) -> list[SubGoal]:
+    """Ordered sub-goals of an instruction; the last is always a ``stop`` sub-goal."""
+    text = instruction.lower().replace("-", " ").replace("’", "'")
+    goals: list[SubGoal] = []
+    pending_turn: str | None = None
+    stop: SubGoal | None = None
+    for clause in (c.strip() for c in _SPLIT.split(text)):
+        if not clause:
+            continue
+        mentions = find_mentions(clause)
+        if _STOP.search(clause) and stop is None:
+            stop = SubGoal("stop", turn=pending_turn)
+            objs = [c for _, k, c in mentions if k == "object"]
+            rooms = [c for _, k, c in mentions if k == "room"]
+            stop.target = objs[-1] if objs else None
+            stop.room = rooms[-1] if rooms else None
+            if "top" in clause and _STAIRS.search(clause):
+                stop.stairs_end = "top"
+            elif "bottom" in clause and _STAIRS.search(clause):
+                stop.stairs_end = "bottom"
+            pending_turn = None
+            continue
+        for rx, name in _TURNS:
+            if rx.search(clause):
+                if name != "straight" or pending_turn is None:  # "turn around. go straight" keeps "around"
+                    pending_turn = name
+                break
+        clause_goals: list[SubGoal] = []
+        if _STAIRS.search(clause):
+            up = bool(_UP.search(clause)) and not re.search(r"\bdown\b|\bdownstairs\b|\bdescend", clause)
+            down = bool(_DOWN.search(clause))
+            if up or down:
+                clause_goals.append(SubGoal("stairs", "up" if up else "down"))
+        exit_m = _EXIT.search(clause)
+        for pos, kind, cat in mentions:
+            if kind == "room":
+                if exit_m and exit_m.end() <= pos <= exit_m.end() + 4:
+                    clause_goals.append(SubGoal("exit", cat))
+                else:
+                    other = bool(re.search(r"\bother\s+" + re.escape(cat.split("_")[0]), clause))
+                    clause_goals.append(SubGoal("room", cat, other=other))
+            elif cat != "stairs":
+                clause_goals.append(SubGoal("object", cat))
+        if not clause_goals:
+            m = _METRES.search(clause)
+            if m:
+                clause_goals.append(SubGoal("distance", metres=float(m.group(1))))
+        if clause_goals:
+            clause_goals[0].turn = pending_turn
+            pending_turn = None
+            goals.extend(clause_goals)
+    if stop is None:
+        stop = SubGoal("stop", turn=pending_turn)
+    if stop.stairs_end and not any(g.kind == "stairs" for g in goals):
+        goals.append(SubGoal("stairs", "up" if stop.stairs_end == "top" else "down"))
+    goals.append(stop)
+    return goals
+
+
+@dataclasses.dataclass(frozen=True)
+class GroundedConfig:
+    """Weights of the grounded heuristic (dimensionless scores) and its budget."""
+
+    w_next: float = 3.0  # option shows the next sub-goal
+    w_later: float = 1.5  # ... the one after it (halved again for the third)
+    w_room_objects: float = 0.4  # room sub-goal: the view shows the room's typical objects
+    w_turn: float = 1.0  # option in the direction of the active turn word
+    w_forward: float = 0.2  # continuation: cos(relative angle)
+    w_unvisited: float = 2.0  # VisitInfo on only: +unvisited / -visited
+    w_remote_distance: float = 0.3  # per metre of graph path to a non-option target
+    stairs_rise: float = 0.15  # metres: an option this much higher/lower is up/down
+    max_decisions: int = 15  # STOP at the last decision the navigator allows
+
+
+@dataclasses.dataclass
+class _Memory:
+    goals: list[SubGoal]
+    k: int = 0  # next unmet sub-goal
+    node_labels: dict[int, set[str]] = dataclasses.field(default_factory=dict)
+    node_room: dict[int, str | None] = dataclasses.field(default_factory=dict)
+    rooms_since: list[str | None] = dataclasses.field(default_factory=list)  # rooms seen since the last progress
+    origin: np.ndarray | None = None  # position where the current sub-goal began
+    walked: float = 0.0  # metres walked since (straight node-to-node)
+    last_node: int | None = None
+    progress_step: int = 0  # decision step of the last progress (turn words apply there)
+
+
+def _wrap(a: float) -> float:
+    return math.remainder(a, 2 * math.pi)
+
+
+class GroundedPolicy:
+    """Offline heuristic with oracle semantics; honours the prompt switches (module docstring)."""
+
+    name = NAME
+
+    def __init__(self, switches: "PromptSwitches | None" = None, config: GroundedConfig = GroundedConfig()):
+        from pipeline.nav.prompt import PromptSwitches
+
+        self.switches = switches or PromptSwitches()
+        self.config = config
+        self._memory: "weakref.WeakKeyDictionary[Any, _Memory]" = weakref.WeakKeyDictionary()
+        self._lock = threading.Lock()
+
+    # ------------------------------------------------------------------ memory
+    def _mem(self, state: "NavigatorState") -> _Memory:
+        with self._lock:
+            mem = self._memory.get(state.graph)
+            if mem is None:
+                mem = _Memory(parse_instruction(state.instruction))
+                mem.origin = np.asarray(state.graph.position(state.current), np.float64)
+                self._memory[state.graph] = mem
+            return mem
+
+    def _observe(self, mem: _Memory, state: "NavigatorState") -> None:
+        for o in state.options:  # what each view shows (the option images / History / Supplementary)
+            mem.node_labels.setdefault(o.node_id, set(o.labels or []))
+            mem.node_room.setdefault(o.node_id, o.room)
+        mem.node_room[state.current] = state.current_room
+        if mem.last_node is not None and mem.last_node != state.current:
+            a, b = state.graph.position(mem.last_node), state.graph.position(state.current)
+            mem.walked += float(np.linalg.norm(np.asarray(b) - np.asarray(a)))
+        mem.last_node = state.current
+        mem.rooms_since.append(state.current_room)
+
+    # ------------------------------------------------------------------ sub-goal tests
+    def _met(self, goal: SubGoal, mem: _Memory, state: "NavigatorState") -> bool:
+        room = state.current_room
+        labels = mem.node_labels.get(state.current, set())
+        here = np.asarray(state.graph.position(state.current), np.float64)
+        if goal.kind == "exit":
+            return room is not None and room != goal.target
+        if goal.kind == "room":
+            if room != goal.target:
+                return False
+            return not goal.other or any(r != goal.target for r in mem.rooms_since if r is not None)
+        if goal.kind == "object":
+            return goal.target in labels
+        if goal.kind == "distance":
+            return mem.walked >= 0.7 * goal.metres
+        if goal.kind == "stairs":
+            dy = here[1] - (mem.origin[1] if mem.origin is not None else here[1])
+            sign = 1.0 if goal.target == "up" else -1.0
+            further = any(sign * self._dy(state, o.node_id) > self.config.stairs_rise for o in state.options)
+            return sign * dy > self.config.stairs_rise and not further
+        if goal.kind == "stop":
+            if goal.target is not None:
+                return goal.target in labels and (goal.room is None or room in (None, goal.room))
+            if goal.room is not None:
+                return room == goal.room
+            return True  # a bare stop / stairs end: met once the sub-goals before it are
+        return False
+
+    def _advance(self, mem: _Memory, state: "NavigatorState") -> None:
+        moved = False
+        while mem.k < len(mem.goals) - 1:
+            goal = mem.goals[mem.k]
+            if self._met(goal, mem, state):
+                mem.k += 1
+                moved = True
+                continue
+            if goal.soft:  # skip soft sub-goals when the next hard one (or the stop) is met
+                j = mem.k + 1
+                while j < len(mem.goals) - 1 and mem.goals[j].soft:
+                    j += 1
+                if self._met(mem.goals[j], mem, state) and mem.goals[j].kind != "stop":
+                    mem.k = j + 1
+                    moved = True
+                    continue
+            break
+        if moved:
+            mem.progress_step = state.step
+            mem.rooms_since = [state.current_room]
+            mem.origin = np.asarray(state.graph.position(state.current), np.float64)
+            mem.walked = 0.0
+
+    # ------------------------------------------------------------------ scoring
+    def _dy(self, state: "NavigatorState", nid: int) -> float:
+        return float(state.graph.position(nid)[1] - state.graph.position(state.current)[1])
+
+    def _match(self, goal: SubGoal, nid: int, mem: _Memory, state: "NavigatorState") -> float:
+        """How much node ``nid``'s view (remembered labels/room) shows sub-goal ``goal`` (0..1)."""
+        labels = mem.node_labels.get(nid, set())
+        room = mem.node_room.get(nid)
+        if goal.kind == "exit":
+            return 1.0 if room is not None and room != goal.target else 0.0
+        if goal.kind == "room":
+            if room == goal.target and (state.current_room != goal.target or not goal.other):
+                return 1.0
+            objs = ROOM_OBJECTS.get(goal.target or "", ())
+            return self.config.w_room_objects if any(o in labels for o in objs) else 0.0
+        if goal.kind in ("object", "stop") and goal.target is not None:
+            if goal.target not in labels:  # weak: a room where such objects are found
+                typical = goal.room in (None, room) and goal.target in ROOM_OBJECTS.get(room or "", ())
+                return self.config.w_room_objects if typical else 0.0
+            return 1.0 if goal.kind == "object" or goal.room in (None, room) else 0.7
+        if goal.kind == "stop" and goal.room is not None:
+            return 1.0 if room == goal.room else 0.0
+        if goal.kind == "stairs":
+            sign = 1.0 if goal.target == "up" else -1.0
+            return 1.0 if sign * self._dy(state, nid) > self.config.stairs_rise else (0.3 if "stairs" in labels else 0.0)
+        return 0.0
+
+    def _landmark_score(self, nid: int, mem: _Memory, state: "NavigatorState") -> float:
+        weights = (self.config.w_next, self.config.w_later, self.config.w_later / 2)
+        return sum(w * self._match(g, nid, mem, state) for w, g in zip(weights, mem.goals[mem.k:]))
+
+    def _option_score(self, o: Any, mem: _Memory, state: "NavigatorState") -> float:
+        c = self.config
+        s = self._landmark_score(o.node_id, mem, state)
+        goal = mem.goals[mem.k]
+        rel = _wrap(float(o.relative_angle))
+        if goal.turn and (mem.progress_step == state.step):
+            s += c.w_turn * max(0.0, math.cos(rel - TURN_ANGLES[goal.turn]))
+        elif goal.kind == "distance":
+            s += c.w_turn * max(0.0, math.cos(rel))
+        s += c.w_forward * math.cos(rel)
+        if self.switches.visit_info:
+            s += c.w_unvisited * (-1.0 if o.visited else 1.0)
+        return s
+
+    def _path_length(self, state: "NavigatorState", nid: int) -> float:
+        path = state.graph.path(state.current, nid)
+        if not path:
+            return float("inf")
+        pos = np.stack([state.graph.position(i) for i in path])
+        return float(np.linalg.norm(np.diff(pos, axis=0), axis=1).sum())
+
+    # ------------------------------------------------------------------ Policy
+    def decide(self, state: "NavigatorState", prompt: "Prompt | None" = None) -> Decision:
+        """Next node id (an option, or with TopoGraph on any allowed target) or ``"stop"``."""
+        mem = self._mem(state)
+        self._observe(mem, state)
+        self._advance(mem, state)
+        goal = mem.goals[mem.k]
+        if mem.k == len(mem.goals) - 1 and self._met(goal, mem, state):
+            return self._decision("stop", f"all {len(mem.goals) - 1} sub-goals met and the stop target is here")
+        if state.step >= self.config.max_decisions - 1:
+            return self._decision("stop", "last allowed decision")
+        options = list(state.options)
+        best_option, best_score, best_lm = None, -math.inf, 0.0
+        for o in options:
+            sc = self._option_score(o, mem, state)
+            if sc > best_score:
+                best_option, best_score = o, sc
+            best_lm = max(best_lm, self._landmark_score(o.node_id, mem, state))
+        allowed = list(state.targets) if getattr(state, "targets", None) else [o.node_id for o in options]
+        option_ids = {o.node_id for o in options}
+        remote = [n for n in allowed if n not in option_ids and n != state.current] if self.switches.topo_graph else []
+        if remote and best_lm <= 0.0:
+            # the next landmark is nowhere in view: backtrack to a remembered place that shows it
+            scored = []
+            for n in remote:
+                lm = self._landmark_score(n, mem, state)
+                if lm > 0:
+                    scored.append((lm - self.config.w_remote_distance * self._path_length(state, n), n))
+            if scored:
+                sc, n = max(scored, key=lambda t: t[0])
+                if sc > 0:
+                    return self._decision(n, f"sub-goal {mem.k} ({goal.kind} {goal.target}) not in view; backtrack to {n}")
+            if self.switches.visit_info and (not options or all(o.visited for o in options)):
+                unvisited = [(self._path_length(state, n), n) for n in remote if not state.graph.nodes[n].visited]
+                unvisited = [t for t in unvisited if math.isfinite(t[0])]
+                if unvisited:
+                    n = min(unvisited)[1]
+                    return self._decision(n, f"all options visited; explore the nearest unvisited place {n}")
+        if best_option is None:
+            return self._decision("stop", "no option to choose")
+        return self._decision(int(best_option.node_id),
+                              f"sub-goal {mem.k}/{len(mem.goals) - 1} ({goal.kind} {goal.target or ''}); "
+                              f"best option {best_option.node_id} score {best_score:.2f}")
+
+    @staticmethod
+    def _decision(action: int | str, thought: str) -> Decision:
+        return Decision(action=action, thought=thought, raw=None, fallback=None, usage=empty_usage())
