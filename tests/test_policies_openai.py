@@ -8,6 +8,7 @@ from types import SimpleNamespace
 
 import pytest
 
+from pipeline.nav.prompt import Prompt, action_schema
 from pipeline.nav.policies.cache import ReplyCache, request_key
 from pipeline.nav.policies.openai_policy import (
     OpenAIConfig,
@@ -37,14 +38,12 @@ def _state(ids_visited: list[tuple[int, bool]]):
     return SimpleNamespace(instruction="go to the kitchen", step=0, current=0, trajectory=[0], options=options)
 
 
-def _prompt(ids: list[int], text: str = "Map: Place 0 is connected with Places 1, 2"):
-    schema = {"type": "object", "additionalProperties": False, "required": ["thought", "action"],
-              "properties": {"thought": {"type": "string"},
-                             "action": {"type": "string", "enum": [str(i) for i in ids] + ["stop"]}}}
+def _prompt(ids: list[int], text: str = "Map: Place 0 is connected with Places 1, 2") -> Prompt:
+    allowed = [*ids, "stop"]
     parts = [{"type": "text", "text": "(front) Places {1} in Image 0:"},
              {"type": "image_url", "image_url": {"url": f"data:image/jpeg;base64,{JPEG}", "detail": "low"}},
              {"type": "text", "text": text}]
-    return SimpleNamespace(system="You are a navigation agent.", user_content=parts, schema=schema)
+    return Prompt("You are a navigation agent.", parts, action_schema(allowed), allowed, text, 1)
 
 
 def _cfg(server: FakeOpenAIServer, **kw) -> OpenAIConfig:
@@ -137,6 +136,13 @@ def test_malformed_json_falls_back_and_fenced_json_is_read():
     assert d.fallback is None and d.action == 1
 
 
+def test_remote_target_in_enum_is_accepted():
+    # a Supplementary place (not a current option) is a valid target when the prompt allows it
+    with FakeOpenAIServer([action_reply(6)]) as srv:
+        d = OpenAIPolicy(_cfg(srv)).decide(_state([(1, True)]), _prompt([1, 6]))
+    assert d.action == 6 and d.fallback is None
+
+
 def test_id_not_offered_falls_back():
     with FakeOpenAIServer([action_reply(9)]) as srv:
         d = OpenAIPolicy(_cfg(srv)).decide(_state([(1, True), (2, True)]), _prompt([1, 2]))
@@ -174,15 +180,15 @@ def test_cache_replay_makes_zero_requests(tmp_path):
 
 
 def test_cache_key_covers_image_bytes_and_settings():
-    st = _state([(1, False)])
-    base = build_request(_prompt([1]), st, OpenAIConfig(), 4000)
+    base = build_request(_prompt([1]), OpenAIConfig(), 4000)
     other_img = _prompt([1])
-    other_img.user_content[1] = {"type": "image_url", "image_url": {"url": "data:image/jpeg;base64,AAAA", "detail": "low"}}
-    keys = {request_key(base), request_key(build_request(other_img, st, OpenAIConfig(), 4000)),
-            request_key(build_request(_prompt([1]), st, OpenAIConfig(), 8000)),
-            request_key(build_request(_prompt([1]), st, OpenAIConfig(reasoning_effort="high"), 4000)),
-            request_key(build_request(_prompt([1]), st, OpenAIConfig(model="gpt-5"), 4000))}
-    assert len(keys) == 5
+    other_img.content[1] = {"type": "image_url", "image_url": {"url": "data:image/jpeg;base64,AAAA", "detail": "low"}}
+    keys = {request_key(base), request_key(build_request(other_img, OpenAIConfig(), 4000)),
+            request_key(build_request(_prompt([1]), OpenAIConfig(), 8000)),
+            request_key(build_request(_prompt([1]), OpenAIConfig(reasoning_effort="high"), 4000)),
+            request_key(build_request(_prompt([1]), OpenAIConfig(model="gpt-5"), 4000)),
+            request_key(build_request(_prompt([1, 2]), OpenAIConfig(), 4000))}
+    assert len(keys) == 6
     assert request_key(base) == request_key(json.loads(json.dumps(base)))
 
 

@@ -3,7 +3,8 @@
 Request (one per decision, vln-ce-evaluation.md §5): the prompt's system text as the system
 message, its interleaved user parts (captions, base64 JPEG ``data:`` image URLs with a ``detail``
 level, the text prompt) as one user message, ``response_format`` a strict ``json_schema`` whose
-``action`` is an enum of the offered ids plus ``"stop"``, ``reasoning_effort`` and
+``action`` is an enum of the allowed ids plus ``"stop"`` (``Prompt.response_format()``: the
+options, and the Supplementary / visited TopoGraph places when those inputs are on), ``reasoning_effort`` and
 ``max_completion_tokens`` (thousands: reasoning tokens count against it). No ``temperature``
 (GPT-5 models accept only the default).
 
@@ -21,7 +22,7 @@ Fallback rules (each logged in ``Decision.fallback`` and counted per episode):
   ``"empty"``.
 * content that is not a JSON object with an ``action`` (after a lenient pass that takes the
   first ``{...}`` block, e.g. a reply wrapped in a code fence) -> ``"invalid_json"``.
-* an ``action`` that is neither ``"stop"`` nor an offered id -> ``"id_not_offered"``.
+* an ``action`` that is neither ``"stop"`` nor an allowed id -> ``"id_not_offered"``.
 * retries exhausted / a non-retryable API error -> ``"error"``.
 
 In every fallback case the agent takes the **first unvisited option** in the prompt's order
@@ -100,48 +101,21 @@ def cost_usd(usage: dict[str, Any], price: Price | None) -> float:
 
 # ------------------------------------------------------------------ prompt -> request
 
-def _attr(obj: Any, *names: str) -> Any:
-    for n in names:
-        if isinstance(obj, dict) and n in obj:
-            return obj[n]
-        if hasattr(obj, n):
-            value = getattr(obj, n)
-            return value() if callable(value) else value
-    raise AttributeError(f"prompt has none of {names}")
+def allowed_ids(prompt: "Prompt") -> list[int]:
+    """Node ids the reply may name (the prompt's action enum without "stop"), options first."""
+    return [int(a) for a in prompt.allowed_actions if not (isinstance(a, str) and a.lower() == "stop")]
 
 
-def offered_ids(state: "NavigatorState") -> list[int]:
-    """Node ids of the options offered at this step, in prompt order."""
-    return [int(o.node_id) for o in state.options]
+def build_request(prompt: "Prompt", cfg: OpenAIConfig, budget: int) -> dict[str, Any]:
+    """The Chat Completions request body (everything that goes into the cache key).
 
-
-def action_schema(ids: list[int]) -> dict[str, Any]:
-    """Strict JSON schema ``{"thought": str, "action": enum(ids as strings + "stop")}``."""
-    return {
-        "type": "object",
-        "properties": {
-            "thought": {"type": "string"},
-            "action": {"type": "string", "enum": [str(i) for i in ids] + ["stop"]},
-        },
-        "required": ["thought", "action"],
-        "additionalProperties": False,
-    }
-
-
-def build_request(prompt: "Prompt", state: "NavigatorState", cfg: OpenAIConfig, budget: int) -> dict[str, Any]:
-    """The Chat Completions request body (everything that goes into the cache key)."""
-    try:
-        schema = _attr(prompt, "schema", "json_schema")
-    except AttributeError:
-        schema = action_schema(offered_ids(state))
+    ``prompt.messages()`` (system + one user message of text and image parts) and
+    ``prompt.response_format()`` (strict ``json_schema``) come from :mod:`pipeline.nav.prompt`.
+    """
     req: dict[str, Any] = {
         "model": cfg.model,
-        "messages": [
-            {"role": "system", "content": _attr(prompt, "system", "system_text")},
-            {"role": "user", "content": _attr(prompt, "user_content", "user_parts", "content")},
-        ],
-        "response_format": {"type": "json_schema",
-                            "json_schema": {"name": "navigation_decision", "schema": schema, "strict": True}},
+        "messages": prompt.messages(),
+        "response_format": prompt.response_format(),
         "max_completion_tokens": int(budget),
     }
     if cfg.reasoning_effort:
@@ -167,7 +141,7 @@ def parse_reply(content: str) -> dict[str, Any] | None:
 
 
 def normalise_action(value: Any, ids: list[int]) -> int | str | None:
-    """``"stop"`` or an offered id from a reply's action value (int, "3", "Place 3"), else None."""
+    """``"stop"`` or an allowed id from a reply's action value (int, "3", "Place 3"), else None."""
     if isinstance(value, bool):
         return None
     if isinstance(value, str):
@@ -323,11 +297,11 @@ class OpenAIPolicy:
 
         usage = empty_usage()
         log: list[dict[str, Any]] = []
-        ids = offered_ids(state)
+        ids = allowed_ids(prompt)
         budget = self.cfg.max_completion_tokens
         content = ""
         for budget_try in range(2):
-            request = build_request(prompt, state, self.cfg, budget)
+            request = build_request(prompt, self.cfg, budget)
             try:
                 response = self.complete(request, usage, log)
             except (_Retryable, openai.OpenAIError) as exc:
