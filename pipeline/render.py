@@ -246,6 +246,31 @@ class PanoramaRenderer:
         return self._shader.shade(ans["t_hit"].numpy(), ans["primitive_ids"].numpy(), self.rgb_rays.inv_norm,
                                   self.embodiment.max_depth)
 
+    def render_rgb_with_ids(self, foot: np.ndarray, heading: float, shade: bool = True) -> tuple[np.ndarray | None, np.ndarray]:
+        """RGB views and the hit triangle of every pixel, from one cast of the RGB rays.
+
+        Returns ``(rgb, ids)``: ``rgb`` (12, h, w, 3) uint8 as :meth:`render_rgb` (None when
+        ``shade`` is false: ids only, cheaper) and ``ids`` (12, h, w) int64 face index into the
+        mesh, -1 where the ray misses or hits beyond ``max_depth`` (the pixels RGB leaves black).
+        """
+        if self.rgb_rays is None:
+            e = self.embodiment
+            self.rgb_rays = _RayBundle(e.rgb_width, e.rgb_height, e.hfov)
+        origin = self.camera_origin(foot)
+        rays = self.rgb_rays.set_pose(origin, float(heading))
+        ans = self._o3d_cast(rays)
+        t, prim = ans["t_hit"].numpy(), ans["primitive_ids"].numpy()
+        with np.errstate(invalid="ignore"):
+            hit = (t <= np.float32(self.embodiment.max_depth)) & (prim < self.mesh.num_faces)
+        ids = np.where(hit, prim.astype(np.int64), -1)
+        rgb = None
+        if shade:
+            if self._shader is None:
+                self._shader = _FaceShader(self.mesh, self._sun, self.config, self.rgb_rays.inv_norm.size)
+            self._shader.set_origin(origin.astype(np.float32))
+            rgb = self._shader.shade(t, prim, self.rgb_rays.inv_norm, self.embodiment.max_depth)
+        return rgb, ids
+
     def render(self, foot: np.ndarray, heading: float = 0.0) -> Panorama:
         """Depth (and RGB when ``config.rgb``) panorama at a node."""
         depth = self.render_depth(foot, heading)

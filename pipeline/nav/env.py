@@ -1,0 +1,265 @@
+"""The continuous VLN-CE agent over one scene: state, actions, sliding, collisions, budget, views.
+
+State: the foot position (world y-up metres, on a navigable surface of any level) and the
+heading (radians, clockwise from +z, ``pipeline/conventions.py``). Actions (strings; VLN-CE ids
+0 stop, 1 move_forward, 2 turn_left, 3 turn_right):
+
+* ``move_forward``: ``embodiment.forward_step`` (0.25 m) along the heading through
+  :meth:`NavigabilityModel.try_step`; with ``embodiment.allow_sliding`` (r2r_ce) a blocked step
+  slides along the obstacle, without (rxr_ce) it stops at it. Either way the step's collision
+  flag is set. Stairs and ramps are walked where the navigability model connects them.
+* ``turn_left`` / ``turn_right``: heading -/+ ``embodiment.turn_angle`` (15 deg r2r_ce, 30 deg
+  rxr_ce); turning left decreases the heading.
+* ``stop``: ends the episode.
+
+Every action counts as a step (STOP included, as habitat's StepsTaken); the episode is over
+after STOP or when ``steps >= max_steps`` (500). ``trajectory`` holds the position after every
+action, the start first. Observations are rendered on demand by :meth:`NavEnv.observe`: the
+12-view panorama of the render stage's camera, and per-pixel category / instance / room labels
+of the hit triangles, a privileged **oracle detector** (ground truth, not a perception model).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from pipeline.conventions import wrap_angle
+from pipeline.nav.camera import Camera, Pose, panorama_cameras
+from pipeline.nav.scene import NavScene
+from pipeline.params import Embodiment
+from pipeline.render import PanoramaRenderer, RenderConfig
+
+ACTIONS = ("stop", "move_forward", "turn_left", "turn_right")  # index = VLN-CE action id
+MAX_STEPS = 500
+
+
+@dataclasses.dataclass
+class EpisodeResult:
+    """One episode of a low-level agent (the record ``pipeline/metrics/nav.py`` scores)."""
+
+    episode_id: str
+    positions: np.ndarray  # (T, 3) foot position after every low-level action, start first
+    actions: list[str]  # "move_forward" | "turn_left" | "turn_right" | "stop"
+    collisions: int  # forward steps that collided
+    stop_called: bool
+    steps: int  # low-level actions taken, STOP included (habitat StepsTaken)
+    extra: dict = dataclasses.field(default_factory=dict)  # agent name, controller outcomes, ...
+
+
+@dataclasses.dataclass
+class StepResult:
+    """What one :meth:`NavEnv.step` did."""
+
+    position: np.ndarray  # (3,) foot after the action
+    heading: float
+    collided: bool
+    done: bool
+
+
+@dataclasses.dataclass
+class Observation:
+    """A panorama from one pose. Views are clockwise from the agent's heading (view 0 = front).
+
+    ``depth`` (12, H, W) float32 z-depth metres (0 = no hit) or None; ``rgb`` (12, h, w, 3) uint8
+    or None. ORACLE DETECTOR (from the hit triangles of the RGB-resolution rays; -1 = miss or
+    unknown): ``category`` (12, h, w) int16 index into ``NavScene.categories``, ``instance``
+    (12, h, w) int32 object id, ``room`` (12, h, w) int16 index into ``NavScene.rooms``, ``face``
+    (12, h, w) int64 triangle id. ``depth_cameras`` / ``cameras`` (12 each): intrinsics and pose
+    of the depth and the RGB/semantic views (see ``pipeline/nav/camera.py``).
+    """
+
+    pose: Pose
+    depth: np.ndarray | None
+    rgb: np.ndarray | None
+    category: np.ndarray | None
+    instance: np.ndarray | None
+    room: np.ndarray | None
+    face: np.ndarray | None
+    depth_cameras: list[Camera]
+    cameras: list[Camera]
+
+    def labels_in_view(self, k: int, names: list[str], min_pixels: int = 1) -> list[str]:
+        """ORACLE: category names with at least ``min_pixels`` pixels in view ``k``, most pixels first."""
+        if self.category is None:
+            raise ValueError("observation has no semantics (observe(semantics=True))")
+        c = self.category[k].ravel()
+        counts = np.bincount(c[c >= 0].astype(np.int64), minlength=len(names))
+        order = np.argsort(-counts, kind="stable")
+        return [names[i] for i in order if counts[i] >= min_pixels and i < len(names)]
+
+
+class NavEnv:
+    """Continuous navigation in one :class:`NavScene` for one :class:`Embodiment`."""
+
+    def __init__(
+        self,
+        scene: NavScene,
+        embodiment: Embodiment,
+        max_steps: int = MAX_STEPS,
+        render_config: RenderConfig | None = None,
+    ) -> None:
+        cfg = scene.nav.config
+        for key in ("agent_radius", "agent_height", "max_climb"):
+            if abs(getattr(cfg, key) - getattr(embodiment, key)) > 1e-6:
+                raise ValueError(
+                    f"NavEnv: the navigability model of scene {scene.scene_id!r} was built for {key}="
+                    f"{getattr(cfg, key)}, the embodiment {embodiment.name!r} has {getattr(embodiment, key)}"
+                )
+        if max_steps < 1:
+            raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+        self.scene = scene
+        self.nav = scene.nav
+        self.embodiment = embodiment
+        self.max_steps = int(max_steps)
+        self.turn = float(np.radians(embodiment.turn_angle))
+        self._render_config = render_config or RenderConfig(rgb=False, nthreads=0)
+        self._renderer: PanoramaRenderer | None = None
+        self._position: np.ndarray | None = None
+        self.heading = 0.0
+
+    # ------------------------------------------------------------------ episode state
+
+    def reset(self, position: np.ndarray, heading: float) -> None:
+        """Start an episode at a foot ``position`` (snapped to the floor below it) and ``heading``.
+
+        Raises ValueError when the position is not on the navigable space.
+        """
+        p = np.asarray(position, np.float64).reshape(3)
+        if not self.nav.is_navigable(p[None])[0]:
+            raise ValueError(f"NavEnv.reset: start {p.tolist()} is not on the navigable space of {self.scene.scene_id!r}")
+        self._position = self.nav.snap(p[None])[0]
+        self.heading = float(wrap_angle(heading))
+        self.start_position = self._position.copy()
+        self.start_heading = self.heading
+        self._traj = [self._position.copy()]
+        self.actions: list[str] = []
+        self.collided: list[bool] = []
+        self.stop_called = False
+        self.distance_travelled = 0.0
+
+    def _require(self) -> None:
+        if self._position is None:
+            raise RuntimeError("NavEnv: call reset() first")
+
+    @property
+    def position(self) -> np.ndarray:
+        """(3,) current foot position (a copy)."""
+        self._require()
+        return self._position.copy()
+
+    @property
+    def pose(self) -> Pose:
+        return Pose(self.position, self.heading)
+
+    @property
+    def steps(self) -> int:
+        """Low-level actions taken so far, STOP included."""
+        self._require()
+        return len(self.actions)
+
+    @property
+    def steps_left(self) -> int:
+        return self.max_steps - self.steps
+
+    @property
+    def done(self) -> bool:
+        self._require()
+        return self.stop_called or self.steps >= self.max_steps
+
+    @property
+    def trajectory(self) -> np.ndarray:
+        """(T, 3) foot positions: the start, then one after every action."""
+        self._require()
+        return np.array(self._traj)
+
+    @property
+    def collisions(self) -> int:
+        """Number of steps whose collision flag was set."""
+        return int(sum(self.collided))
+
+    def odometry(self) -> dict:
+        """What the agent knows of its own motion: displacement from the start (world, m),
+        heading change (radians, clockwise, in [-pi, pi)) and distance travelled (m)."""
+        self._require()
+        dh = float(wrap_angle(self.heading - self.start_heading + np.pi) - np.pi)
+        return {
+            "displacement": self._position - self.start_position,
+            "heading_change": dh,
+            "distance_travelled": self.distance_travelled,
+        }
+
+    # ------------------------------------------------------------------ actions
+
+    def step(self, action: str | int) -> StepResult:
+        """Apply one low-level action (a name of ``ACTIONS`` or its VLN-CE id)."""
+        self._require()
+        if self.done:
+            raise RuntimeError("NavEnv.step: the episode is over (STOP called or step budget used); call reset()")
+        if isinstance(action, (int, np.integer)) and not isinstance(action, bool):
+            if not 0 <= int(action) < len(ACTIONS):
+                raise ValueError(f"unknown action id {action}; expected 0..{len(ACTIONS) - 1}")
+            action = ACTIONS[int(action)]
+        if action not in ACTIONS:
+            raise ValueError(f"unknown action {action!r}; expected one of {ACTIONS}")
+        collided = False
+        if action == "move_forward":
+            new, collided = self.nav.try_step(
+                self._position, self.heading, self.embodiment.forward_step, self.embodiment.allow_sliding
+            )
+            self.distance_travelled += float(np.linalg.norm(new - self._position))
+            self._position = new
+        elif action == "turn_left":
+            self.heading = float(wrap_angle(self.heading - self.turn))
+        elif action == "turn_right":
+            self.heading = float(wrap_angle(self.heading + self.turn))
+        else:
+            self.stop_called = True
+        self.actions.append(action)
+        self.collided.append(bool(collided))
+        self._traj.append(self._position.copy())
+        return StepResult(self._position.copy(), self.heading, bool(collided), self.done)
+
+    def result(self, episode_id: str, **extra) -> EpisodeResult:
+        """The episode so far as an :class:`EpisodeResult`."""
+        self._require()
+        return EpisodeResult(
+            str(episode_id), self.trajectory, list(self.actions), self.collisions, self.stop_called, self.steps,
+            dict(extra),
+        )
+
+    # ------------------------------------------------------------------ observations
+
+    @property
+    def renderer(self) -> PanoramaRenderer:
+        """The scene's renderer (built on first use; the render stage's camera)."""
+        if self._renderer is None:
+            self._renderer = PanoramaRenderer(self.scene.mesh, self.embodiment, self._render_config)
+        return self._renderer
+
+    def observe(self, rgb: bool = True, semantics: bool = True, depth: bool = True) -> Observation:
+        """The 12-view panorama from the current pose; see :class:`Observation`.
+
+        ``semantics`` are ORACLE labels (ground-truth triangle ids), at the RGB resolution.
+        """
+        self._require()
+        e = self.embodiment
+        pose = self.pose
+        r = self.renderer
+        d = r.render_depth(pose.position, pose.heading) if depth else None
+        img = cat = inst = room = face = None
+        if semantics:
+            img, face = r.render_rgb_with_ids(pose.position, pose.heading, shade=rgb)
+            hit = face >= 0
+            fc = np.maximum(face, 0)
+            cat = np.where(hit, self.scene.mesh.face_category[fc], -1).astype(np.int16)
+            inst = np.where(hit, self.scene.face_instance[fc], -1).astype(np.int32)
+            room = np.where(hit, self.scene.mesh.face_room[fc], -1).astype(np.int16)
+        elif rgb:
+            img = r.render_rgb(pose.position, pose.heading)
+        return Observation(
+            pose, d, img, cat, inst, room, face,
+            panorama_cameras(pose, e.depth_width, e.depth_height, e.hfov, e.camera_height),
+            panorama_cameras(pose, e.rgb_width, e.rgb_height, e.hfov, e.camera_height),
+        )

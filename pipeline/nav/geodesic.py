@@ -1,0 +1,257 @@
+"""Geodesic distances accurate enough for VLN-CE metrics (NE, SPL, success, OSR).
+
+``NavigabilityModel.geodesic_distance`` is an 8-connected (octile) Dijkstra: up to ~8 % long on
+open floor. Here the same navigable surfaces get a **32-connected** graph: moves to the cells at
+offsets (1,0), (1,1), (2,1), (3,1), (3,2) and their rotations/mirrors, each long move kept only
+when the agent could walk that straight segment (``NavigabilityModel``'s own exact grid
+traversal, following stairs and ramps layer by layer). Edge length is
+``sqrt(horizontal^2 + dh^2)`` with ``dh`` taken from the surface heights averaged a few times
+with their connected neighbours, so a staircase costs its slope length (as on a navmesh)
+rather than treads plus risers. The largest angle between neighbouring move directions is
+18.4 deg, so a straight line on open floor is at most ``1/cos(9.2 deg) - 1 = 1.3 %`` long.
+
+:class:`GeodesicField` is a distance field *to* one goal (one Dijkstra, reverse edges):
+
+* seeds: the goal's navigable cells within ``SEED_WINDOW`` cells that it sees in a straight
+  line, at their exact 3-D distance from the goal;
+* a query point ``p`` gets ``|p - goal|`` when the straight segment ``p -> goal`` is walkable
+  and both lie on one level (within ``max_climb``): exact on open floor, exactly 0 at the
+  goal; else ``min_c |p - c| + D(c)`` over the
+  cells ``c`` of its 5 x 5 neighbourhood that it sees in a straight line;
+* ``inf`` where ``p`` is not on the navigable space or the goal is unreachable.
+
+A goal off the navigable space (a few cm into the radius margin) is reached through the
+navigable cells within ``OFF_NAV_GOAL_RADIUS`` of it, at their straight distance (no
+line-of-sight test: it cannot pass through non-navigable cells); distances are then > 0.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pipeline.navigability import NavigabilityModel
+
+# (d_row, d_col) moves of the 32-neighbourhood: first octant, then all symmetries.
+_BASE = [(0, 1), (1, 1), (1, 2), (1, 3), (2, 3)]
+OFFSETS = np.array(
+    sorted({(sr * a, sc * b) for a, b in _BASE for sr in (1, -1) for sc in (1, -1)}
+           | {(sr * b, sc * a) for a, b in _BASE for sr in (1, -1) for sc in (1, -1)}),
+    dtype=np.int64,
+)
+assert len(OFFSETS) == 32
+SEED_WINDOW = 3  # cells: the goal seeds cells within +-3 (a 7 x 7 window)
+QUERY_WINDOW = 2  # cells: a query point looks at its 5 x 5 neighbourhood
+OFF_NAV_GOAL_RADIUS = 0.5  # m
+SMOOTH_ITERATIONS = 8  # 4-neighbour height averaging for edge climb (stairs -> slope)
+
+
+def path_length(polyline: np.ndarray) -> float:
+    """Sum of 3-D segment lengths of a (P, 3) polyline (0 for fewer than two points)."""
+    p = np.asarray(polyline, np.float64).reshape(-1, 3)
+    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if len(p) > 1 else 0.0
+
+
+def _smoothed_heights(nav: NavigabilityModel, iterations: int = SMOOTH_ITERATIONS) -> np.ndarray:
+    """(L, H, W) surface heights averaged with their connected 4-neighbours ``iterations``
+    times (NaN where no surface): stairs become a slope, flat floors stay flat."""
+    from pipeline.navigability import DIRS
+
+    h = nav.heights.astype(np.float64)
+    layers, rows, cols = h.shape
+    _, r, c = np.indices(h.shape)
+    gathers = []
+    for d in range(4):
+        dr, dc = int(DIRS[d, 0]), int(DIRS[d, 1])
+        nl = nav.nbr[d].astype(np.int64)
+        ok = (nl >= 0) & ~np.isnan(h)
+        gathers.append((ok, np.maximum(nl, 0), np.clip(r + dr, 0, rows - 1), np.clip(c + dc, 0, cols - 1)))
+    exists = ~np.isnan(h)
+    for _ in range(iterations):
+        acc = np.where(exists, h, 0.0)
+        cnt = exists.astype(np.float64)
+        for ok, nl, r2, c2 in gathers:
+            v = h[nl, r2, c2]
+            good = ok & ~np.isnan(v)
+            acc += np.where(good, v, 0.0)
+            cnt += good
+        h = np.where(exists, acc / np.maximum(cnt, 1.0), np.nan)
+    return h
+
+
+def _graph32(nav: NavigabilityModel):
+    """CSR graph (src -> dst, metres) of the 32-connected walkable moves; cached on ``nav``."""
+    cached = getattr(nav, "_geodesic32", None)
+    if cached is not None:
+        return cached
+    from scipy.sparse import coo_matrix
+
+    layers, h, w = nav.heights.shape
+    lay, r, c = np.nonzero(nav.navigable)
+    src_xyz = nav._centre(r, c, lay)
+    smooth = _smoothed_heights(nav)
+    src_h = smooth[lay, r, c]
+    src_ids = (lay * h + r) * w + c
+    srcs, dsts, wts = [], [], []
+    for dr, dc in OFFSETS:
+        r2, c2 = r + dr, c + dc
+        on = (r2 >= 0) & (r2 < h) & (c2 >= 0) & (c2 < w)
+        if not on.any():
+            continue
+        start = src_xyz[on][:, [0, 2]]
+        delta = np.array([dc, dr], np.float64) * nav.cell
+        length = float(np.hypot(*delta))
+        direction = np.repeat((delta / length)[None], len(start), axis=0)
+        fail, er, ec, el = nav._walk(start, lay[on], direction, np.full(len(start), length))
+        ok = np.isinf(fail) & (er == r2[on]) & (ec == c2[on])
+        dst = (el * h + er) * w + ec
+        dy = smooth[el, er, ec] - src_h[on]
+        srcs.append(src_ids[on][ok])
+        dsts.append(dst[ok])
+        wts.append(np.sqrt(length**2 + dy[ok] ** 2))
+    n = nav.heights.size
+    src = np.concatenate(srcs) if srcs else np.zeros(0, np.int64)
+    dst = np.concatenate(dsts) if dsts else np.zeros(0, np.int64)
+    wt = np.concatenate(wts) if wts else np.zeros(0)
+    graph = coo_matrix((np.maximum(wt, 1e-9), (src, dst)), shape=(n, n)).tocsr()
+    nav._geodesic32 = graph
+    return graph
+
+
+def _window_cells(nav: NavigabilityModel, points: np.ndarray, half: int) -> tuple[np.ndarray, np.ndarray]:
+    """For (N, 3) points: the (N, K, 3) centres of the cells of a (2 half + 1)^2 window around
+    each point (on the surface nearest the point's height) and their (N, K) flat node ids
+    (-1 where not navigable or off the grid)."""
+    n = len(points)
+    d = np.arange(-half, half + 1)
+    dz, dx = np.meshgrid(d, d, indexing="ij")
+    off = np.stack([dx.ravel(), dz.ravel()], axis=1) * nav.cell  # (K, 2) (dx, dz)
+    r, c, _ = nav._cells(points[:, [0, 2]])
+    cx = nav.origin[0] + (c + 0.5) * nav.cell
+    cz = nav.origin[1] + (r + 0.5) * nav.cell
+    cand = np.empty((n, len(off), 3))
+    cand[..., 0] = cx[:, None] + off[None, :, 0]
+    cand[..., 1] = points[:, None, 1]
+    cand[..., 2] = cz[:, None] + off[None, :, 1]
+    flat = cand.reshape(-1, 3)
+    ids = nav._node_ids(flat)
+    snapped = nav.snap(flat)
+    flat[:, 1] = np.where(ids >= 0, snapped[:, 1], flat[:, 1])
+    return cand, ids.reshape(n, len(off))
+
+
+class GeodesicField:
+    """Walking distance (m) from any point to one goal over ``nav``'s navigable surfaces."""
+
+    def __init__(self, nav: NavigabilityModel, goal: np.ndarray) -> None:
+        from scipy.sparse import coo_matrix, vstack, hstack
+        from scipy.sparse.csgraph import dijkstra
+
+        self.nav = nav
+        self.goal = np.asarray(goal, np.float64).reshape(3)
+        self.goal_navigable = bool(nav.is_navigable(self.goal[None])[0])
+        g = self.goal[None]
+        if self.goal_navigable:
+            cand, ids = _window_cells(nav, g, SEED_WINDOW)
+            cand, ids = cand[0], ids[0]
+            ok = ids >= 0
+            cand, ids = cand[ok], ids[ok]
+            see = nav.segments_traversable(np.repeat(g, len(cand), axis=0), cand)
+            cand, ids = cand[see], ids[see]
+        else:
+            half = int(math.ceil(OFF_NAV_GOAL_RADIUS / nav.cell))
+            cand, ids = _window_cells(nav, g, half)
+            cand, ids = cand[0], ids[0]
+            ok = (ids >= 0) & (np.linalg.norm(cand - g, axis=1) <= OFF_NAV_GOAL_RADIUS)
+            cand, ids = cand[ok], ids[ok]
+        n = nav.heights.size
+        self.dist = np.full(n, np.inf)
+        self._seeds = set(ids.tolist()) if self.goal_navigable else set()
+        if len(ids):
+            seed_d = np.linalg.norm(cand - g, axis=1)
+            # Distances TO the goal: Dijkstra from a super node over the reversed graph.
+            rev = _graph32(nav).T.tocsr()
+            extra = coo_matrix((np.maximum(seed_d, 1e-12), (np.zeros(len(ids), np.int64), ids)), shape=(1, n))
+            full = vstack([hstack([rev, coo_matrix((n, 1))]), hstack([extra, coo_matrix((1, 1))])]).tocsr()
+            self.dist = dijkstra(full, directed=True, indices=n, return_predecessors=False)[:n]
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """(N, 3) or (3,) foot points -> (N,) or () metres to the goal (0 at the goal, inf where
+        unreachable or off the navigable space)."""
+        p = np.asarray(points, np.float64)
+        flat = p.reshape(-1, 3)
+        out = np.full(len(flat), np.inf)
+        on = self.nav.is_navigable(flat)
+        if not on.any() or not np.isfinite(self.dist).any():
+            return out.reshape(p.shape[:-1])
+        q = flat[on]
+        cand, ids = _window_cells(self.nav, q, QUERY_WINDOW)
+        k = ids.shape[1]
+        via = np.full(ids.shape, np.inf)
+        ok = ids >= 0
+        if ok.any():
+            qi, ki = np.nonzero(ok)
+            see = self.nav.segments_traversable(q[qi], cand[qi, ki])
+            d = np.linalg.norm(cand[qi, ki] - q[qi], axis=1) + self.dist[ids[qi, ki]]
+            via[qi[see], ki[see]] = d[see]
+        best = via.min(axis=1) if k else np.full(len(q), np.inf)
+        if self.goal_navigable:
+            # Straight-line shortcut on one level only: across stairs the field (slope length)
+            # is the better measure than the chord.
+            level = np.abs(q[:, 1] - self.goal[1]) <= self.nav.config.max_climb
+            direct = level & self.nav.segments_traversable(q, np.repeat(self.goal[None], len(q), axis=0))
+            straight = np.linalg.norm(q - self.goal, axis=1)
+            best = np.where(direct, straight, np.maximum(best, straight))
+        out[on] = best
+        return out.reshape(p.shape[:-1])
+
+    def path_from(self, start: np.ndarray) -> np.ndarray:
+        """(P, 3) walkable polyline from ``start`` to the goal along the field (string-pulled
+        by ``NavigabilityModel``); empty (0, 3) when unreachable or off the navigable space."""
+        s = np.asarray(start, np.float64).reshape(1, 3)
+        if not np.isfinite(self.distance(s)[0]):
+            return np.zeros((0, 3))
+        if self.goal_navigable and self.nav.segments_traversable(s, self.goal[None])[0]:
+            return np.concatenate([self.nav.snap(s), self.goal[None]])
+        nav = self.nav
+        _, h, w = nav.heights.shape
+        graph = _graph32(nav)  # forward edges: walk from node to a neighbour with smaller D
+        cand, ids = _window_cells(nav, s, QUERY_WINDOW)
+        ok = ids[0] >= 0
+        see = np.zeros_like(ok)
+        if ok.any():
+            see[ok] = nav.segments_traversable(np.repeat(s, ok.sum(), axis=0), cand[0, ok])
+        tot = np.where(see, np.linalg.norm(cand[0] - s, axis=1) + np.where(ok, self.dist[np.maximum(ids[0], 0)], np.inf), np.inf)
+        node = int(ids[0, int(np.argmin(tot))])
+        chain = [node]
+        for _ in range(nav.heights.size):
+            if node in self._seeds:
+                break
+            lo, hi = graph.indptr[node], graph.indptr[node + 1]
+            nbrs, wts = graph.indices[lo:hi], graph.data[lo:hi]
+            if len(nbrs) == 0:
+                break
+            j = int(np.argmin(wts + self.dist[nbrs]))
+            if self.dist[nbrs[j]] >= self.dist[node]:
+                break
+            node = int(nbrs[j])
+            chain.append(node)
+        nodes = np.asarray(chain)
+        layer, rem = np.divmod(nodes, h * w)
+        r, c = np.divmod(rem, w)
+        pts = nav._centre(r, c, layer)
+        end = self.goal[None] if self.goal_navigable else nav._centre(r[-1:], c[-1:], layer[-1:])
+        pts = np.concatenate([nav.snap(s), pts, end])
+        return nav._string_pull(pts)
+
+
+def geodesic_distance(nav: NavigabilityModel, a: np.ndarray, b: np.ndarray) -> float:
+    """Walking distance (m) from point ``a`` to point ``b`` (inf if unreachable)."""
+    return float(GeodesicField(nav, b).distance(np.asarray(a, np.float64).reshape(1, 3))[0])
+
+
+def shortest_path(nav: NavigabilityModel, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(P, 3) walkable polyline from ``a`` to ``b`` (first = snapped ``a``, last = ``b``);
+    empty (0, 3) if unreachable."""
+    return GeodesicField(nav, b).path_from(a)

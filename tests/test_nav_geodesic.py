@@ -1,0 +1,88 @@
+"""Geodesic accuracy for metrics: straight lines, an L corridor, stairs, unreachable, the goal."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pipeline.nav.geodesic import GeodesicField, geodesic_distance, path_length, shortest_path
+from tests.nav_worlds import box_room, l_corridor, stairs_world, two_rooms
+
+
+def test_straight_lines_on_open_floor_within_2_percent() -> None:
+    nav = box_room().nav
+    goal = np.array([0.5, 0.0, 0.5])
+    pts = np.array([[4.5, 0.0, 0.5], [0.5, 0.0, 3.5], [3.0, 0.0, 2.0], [2.7, 0.0, 3.4], [1.3, 0.0, 0.9]])
+    d = GeodesicField(nav, goal).distance(pts)
+    straight = np.linalg.norm(pts - goal, axis=1)
+    assert np.all(np.abs(d / straight - 1.0) <= 0.02)
+    # The navigability model's octile Dijkstra is measurably long on the diagonal-ish lines.
+    octile = nav.geodesic_distance(goal, pts)
+    assert octile[2] / straight[2] - 1.0 > 0.03
+
+
+def _inner_corner(nav) -> np.ndarray:
+    """(x, z) corner of the navigable L at the wall corner (3, 1): the wall eroded by the
+    agent radius at cell resolution (the first navigable cell edge), read from the model."""
+    xs = np.arange(2.9, 3.3, 0.005)
+    zs = np.arange(0.7, 1.1, 0.005)
+    x = xs[nav.is_navigable(np.stack([xs, 0 * xs, 0 * xs + 2.0], 1))][0]
+    z = zs[nav.is_navigable(np.stack([0 * zs + 1.0, 0 * zs, zs], 1))][-1] + 0.005
+    assert 3.05 <= x <= 3.15 and 0.85 <= z <= 0.95  # radius 0.1 plus under a cell
+    return np.array([x, z])
+
+
+def test_field_itself_within_2_percent_beyond_line_of_sight() -> None:
+    """Points behind the corner of the L use the 32-connected field, not the straight shortcut:
+    the leg along the far corridor must still be measured to within 2 %."""
+    nav = l_corridor().nav
+    goal = np.array([0.5, 0.0, 0.5])
+    field = GeodesicField(nav, goal)
+    corner = _inner_corner(nav)
+    for z in (2.0, 3.0, 3.5):
+        p = np.array([3.5, 0.0, z])
+        exact = np.hypot(*(corner - goal[[0, 2]])) + np.hypot(*(p[[0, 2]] - corner))
+        d = float(field.distance(p))
+        assert abs(d / exact - 1.0) <= 0.02, (z, d, exact)
+
+
+def test_l_corridor_shortest_path_length_and_shape() -> None:
+    nav = l_corridor().nav
+    a, b = np.array([0.5, 0.0, 0.5]), np.array([3.5, 0.0, 3.5])
+    path = shortest_path(nav, a, b)
+    corner = _inner_corner(nav)
+    exact = np.hypot(*(corner - a[[0, 2]])) + np.hypot(*(b[[0, 2]] - corner))
+    assert path_length(path) == pytest.approx(exact, rel=0.02)
+    assert np.allclose(path[0], a) and np.allclose(path[-1], b)
+    assert nav.segments_traversable(path[:-1], path[1:]).all()
+    assert geodesic_distance(nav, a, b) == pytest.approx(exact, rel=0.02)
+
+
+def test_exact_zero_at_goal_and_symmetric_enough() -> None:
+    nav = l_corridor().nav
+    goal = np.array([3.41, 0.0, 2.73])
+    field = GeodesicField(nav, goal)
+    assert field.distance(goal) == 0.0
+    a = np.array([0.6, 0.0, 0.4])
+    assert geodesic_distance(nav, a, goal) == pytest.approx(geodesic_distance(nav, goal, a), rel=0.01)
+
+
+def test_stairs_multi_level_slope_length() -> None:
+    nav = stairs_world().nav
+    lower, upper = np.array([1.0, 0.0, 1.5]), np.array([6.5, 1.7, 1.5])
+    d = geodesic_distance(nav, lower, upper)
+    # Flat 1.2 m, the flight's slope (2.8 m run, 1.7 m rise), flat 1.5 m on the platform.
+    slope = 1.2 + math.hypot(2.8, 1.7) + 1.5
+    assert d == pytest.approx(slope, rel=0.03)
+    path = shortest_path(nav, lower, upper)
+    assert path[-1][1] == pytest.approx(1.7, abs=1e-4)
+
+
+def test_unreachable_and_off_mesh_are_inf() -> None:
+    nav = two_rooms().nav
+    field = GeodesicField(nav, np.array([1.5, 0.0, 1.5]))
+    d = field.distance(np.array([[5.5, 0.0, 1.5], [1.5, 0.0, 2.5], [3.5, 0.0, 1.5], [1.5, 5.0, 1.5]]))
+    assert np.isinf(d[0]) and d[1] == pytest.approx(1.0) and np.isinf(d[2]) and np.isinf(d[3])
+    assert len(shortest_path(nav, np.array([1.5, 0.0, 1.5]), np.array([5.5, 0.0, 1.5]))) == 0
