@@ -28,7 +28,7 @@ fi
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 VPY=.venv/bin/python
 STAMP=.venv/.owp-installed
-want="$(cat pyproject.toml | sha1sum | cut -c1-16)-dev$DEV-torch$TORCH_VERSION"
+want="$(cat pyproject.toml constraints.txt | sha1sum | cut -c1-16)-dev$DEV-torch$TORCH_VERSION"
 if [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$want" ] && $VPY -c "import pipeline, torch, open3d, lightning" 2>/dev/null; then
   echo "[setup] environment up to date (.venv)"
   exit 0
@@ -38,11 +38,12 @@ $VPY -m pip install -q --upgrade pip setuptools wheel
 # 3. torch first: a pinned version is taken as the CPU wheel where one is provided locally;
 #    installing it first keeps the project's torch range from pulling a CUDA build.
 if ! $VPY -c "import torch, sys; sys.exit(0 if torch.__version__.split('+')[0] == '$TORCH_VERSION' else 1)" 2>/dev/null; then
-  $VPY -m pip install -q "torch==$TORCH_VERSION"
+  $VPY -m pip install -q "torch==$TORCH_VERSION" -c constraints.txt
 fi
 
-# 4. The project (editable) and its dependencies.
+# 4. The project (editable) and its dependencies, at the versions pinned in constraints.txt
+#    (the resolved environment the committed results were produced with; see README).
 extra=""; [ $DEV -eq 1 ] && extra="[dev]"
-$VPY -m pip install -q -e ".$extra"
+$VPY -m pip install -q -e ".$extra" -c constraints.txt
 echo "$want" > "$STAMP"
 echo "[setup] done: $($VPY -c 'import torch, open3d, lightning; print("torch", torch.__version__, "open3d", open3d.__version__, "lightning", lightning.__version__)')"
