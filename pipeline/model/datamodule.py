@@ -9,7 +9,9 @@ input is chosen by ``DataConfig.input``:
   the ``panorama_path`` / ``panorama_index`` pointer** (read with
   :class:`pipeline.panorama_store.PanoramaReader`, paths relative to ``panorama_root``); depth is
   clipped to ``[0, max_depth]``, divided by ``max_depth`` (no-hit 0 stays 0) and average-pooled
-  to ``depth_size`` squared, lazily per item.
+  to ``depth_size`` squared, lazily per item. With ``cache_depth`` (default) each item's pooled
+  input is kept after its first decode, so later epochs skip reading and pooling the full-size
+  panorama (the same tensor, bit for bit; ``12 * depth_size**2`` float32 per node, 196 KB at 64).
 
 Each item is a dict of tensors: ``input``, ``target`` (peak-10 heatmap), ``open_mask``
 (1 = open), ``mask_map`` (the obstacle map used for linear-reachability masking, all zeros when
@@ -53,6 +55,7 @@ class DataConfig:
     max_depth: float = 10.0
     depth_size: int = 64
     panorama_root: str = "."
+    cache_depth: bool = True
 
     def validate(self) -> None:
         if self.batch_size < 1:
@@ -87,6 +90,7 @@ class WaypointDataset(Dataset):
         self.config = config
         self.rotate = rotate
         self._readers: dict[str, Any] = {}
+        self._depth_cache: dict[int, torch.Tensor] = {}
         zeros = np.zeros_like(arrays["obstacle_gradient"])
         src = config.mask_source
         self._mask_map = zeros if src == "none" else arrays[src]
@@ -95,6 +99,15 @@ class WaypointDataset(Dataset):
         return int(self.arrays["target"].shape[0])
 
     def _depth(self, i: int) -> torch.Tensor:
+        cached = self._depth_cache.get(i)
+        if cached is not None:
+            return cached
+        d = self._decode_depth(i)
+        if self.config.cache_depth:
+            self._depth_cache[i] = d
+        return d
+
+    def _decode_depth(self, i: int) -> torch.Tensor:
         from pipeline.panorama_store import PanoramaReader
 
         rel = str(self.arrays["panorama_path"][i])

@@ -16,12 +16,13 @@ from __future__ import annotations
 import argparse
 import os
 import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import lightning as L
-from lightning.pytorch.callbacks import ModelCheckpoint
+from lightning.pytorch.callbacks import Callback, ModelCheckpoint
 from lightning.pytorch.loggers import CSVLogger, MLFlowLogger
 
 from pipeline.io import write_json
@@ -46,6 +47,45 @@ def git_commit() -> str:
         return out.stdout.strip() or "unknown"
     except (OSError, subprocess.SubprocessError):
         return "unknown"
+
+
+class EpochProgress(Callback):
+    """One line per epoch on stderr: epoch, train and validation metrics, epoch and total seconds.
+
+    Quiet when ``OWP_NO_PROGRESS`` is set (as the stages' progress bars). Runs after the epoch's
+    validation, so the line shows the validation metrics of that epoch.
+    """
+
+    KEYS = (("train/loss_epoch", "loss"), ("val/loss", "val_loss"), ("val/avg_score", "Avg_Score"),
+            ("val/open", "open"), ("val/num_waypoints", "wp/node"))
+
+    def __init__(self, name: str, stream: Any = None) -> None:
+        self.name = name
+        self.stream = stream
+        self.enabled = not os.environ.get("OWP_NO_PROGRESS")
+        self._t0 = self._t_epoch = 0.0
+
+    def on_train_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._t0 = time.perf_counter()
+
+    def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._t_epoch = time.perf_counter()
+
+    def format_line(self, epoch: int, max_epochs: int, metrics: dict[str, Any], epoch_s: float, total_s: float) -> str:
+        parts = [f"[train {self.name}] epoch {epoch + 1:>3}/{max_epochs}"]
+        for key, short in self.KEYS:
+            if key in metrics:
+                parts.append(f"{short} {float(metrics[key]):.4g}")
+        parts.append(f"{epoch_s:.1f} s (total {total_s:.0f} s)")
+        return "  ".join(parts)
+
+    def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if not self.enabled or not trainer.is_global_zero:
+            return
+        now = time.perf_counter()
+        line = self.format_line(trainer.current_epoch, trainer.max_epochs or 0, dict(trainer.callback_metrics),
+                                now - self._t_epoch, now - self._t0)
+        print(line, file=self.stream or sys.stderr, flush=True)
 
 
 def _loggers(config: TrainConfig, tracking_uri: str, run_name: str) -> tuple[MLFlowLogger, CSVLogger]:
@@ -117,7 +157,7 @@ def train_predictor(
         log_every_n_steps=config.log_every_n_steps,
         num_sanity_val_steps=0,
         logger=[mlf, csv],
-        callbacks=[ckpt],
+        callbacks=[ckpt, EpochProgress(config.name)],
         default_root_dir=str(out),
     )
     t0 = time.perf_counter()
