@@ -118,10 +118,14 @@ def test_k_limit_and_exhaustion() -> None:
 
 
 def test_world_positions_use_conventions() -> None:
-    wp = decode(heatmap({(30, 3): 4.0}), config=DecodeConfig(k=1))
+    # Only row 30, columns 0..4 are reachable (obstacle at column 5): one waypoint of k = 3.
+    obstacle = np.ones(SHAPE, np.uint8)
+    obstacle[30, :5] = 0
+    wp = decode(heatmap({(30, 3): 4.0}), obstacle, config=DecodeConfig(k=3))
     xz = wp.world(np.array([[1.0, 0.0, 2.0]]), np.array([0.5]))
+    assert xz.shape == (1, 3, 2)
     np.testing.assert_allclose(xz[0, 0], cell_to_world(np.array([1.0, 2.0]), 0.5, 30, 3))
-    assert np.isnan(xz[0, 1:]).all() if xz.shape[1] > 1 else True
+    assert np.isnan(xz[0, 1:]).all()  # the two unfilled slots
 
 
 def test_scores_and_selection_map() -> None:
@@ -182,3 +186,122 @@ def test_include_first_keeps_the_first_obstacle_cell() -> None:
 
     np.testing.assert_array_equal(reference_mask(om, include_first=True), linear_reachability_mask(om, include_first=True))
     np.testing.assert_array_equal(reference_mask(om), linear_reachability_mask(om))
+
+
+# --- ties: decoded waypoints must not depend on where the array starts (row 0) ---------------
+
+
+def equivariant_logits(obstacle: np.ndarray) -> np.ndarray:
+    """A stand-in for a rotation-equivariant predictor: free space smoothed along the circular
+    angle axis with a symmetric kernel, plus a preference for far cells; ``(B, 120, 12)``.
+
+    Rolling the map by r rows rolls these logits by r exactly (same sums in the same order), and
+    a mirror-symmetric map gives mirror-symmetric logits, so both kinds of ties occur.
+    """
+    free = 1.0 - np.asarray(obstacle, np.float64).reshape((-1,) + SHAPE)
+    out = np.zeros_like(free)
+    for dr, w in ((0, 1.0), (1, 0.5), (-1, 0.5), (2, 0.25), (-2, 0.25)):
+        out = out + w * np.roll(free, dr, axis=1)
+    return (out + 0.2 * np.arange(NUM_DISTANCES)).astype(np.float32)
+
+
+def corridor_map() -> np.ndarray:
+    """A corridor along the heading: side walls 0.5 m away, a dead end 2 m behind (no rotation
+    symmetry, mirror-symmetric about the heading)."""
+    om = np.ones(SHAPE, np.uint8)
+    om[np.r_[110:120, 0:11], :] = 0  # open ahead (+-30 deg), the whole range
+    om[50:71, :7] = 0  # open behind up to 2 m
+    om[:, 0] = 0  # the agent's own cell ring is free
+    om[np.r_[11:50, 71:110], 1:] = 1
+    return om
+
+
+def stabiliser(om: np.ndarray) -> list[int]:
+    """Row shifts s with roll(om, s) == om."""
+    return [s for s in range(NUM_ANGLES) if np.array_equal(np.roll(om, s, axis=0), om)]
+
+
+def max_gap_deg(rows: list[int]) -> float:
+    r = np.sort(np.asarray(rows))
+    gaps = np.diff(np.r_[r, r[0] + NUM_ANGLES])
+    return float(gaps.max() * 3.0)
+
+
+@pytest.mark.parametrize("k", [3, 4, 5, 6, 8])
+def test_empty_map_waypoints_spread_around_the_circle(k: int) -> None:
+    om = np.zeros(SHAPE, np.uint8)
+    cfg = DecodeConfig(k=k, include_first=True)
+    wp = decode(equivariant_logits(om), om, cfg)
+    rows = [r for r, _ in wp.per_sample(0)]
+    assert len(rows) == k
+    assert max_gap_deg(rows) <= 360.0 / k + 6.0, rows  # not all on the right-front (0..72 deg)
+
+
+def test_empty_map_spread_with_the_real_predictor() -> None:
+    from pipeline.model.predictor import ObstaclePredictor, ObstaclePredictorConfig
+
+    torch.manual_seed(0)
+    model = ObstaclePredictor(ObstaclePredictorConfig(d_model=32, heads=2, ff=64, layers=2)).eval()
+    om = torch.zeros((1,) + SHAPE)
+    with torch.no_grad():
+        logits = model(om)
+    rows = [r for r, _ in decode(logits, om, DecodeConfig(k=5, include_first=True)).per_sample(0)]
+    assert len(rows) == 5 and max_gap_deg(rows) <= 72.0 + 6.0, rows
+
+
+def _maps_for_equivariance() -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(5)
+    sparse = (rng.random(SHAPE) < 0.15).astype(np.uint8)
+    two_fold = np.zeros(SHAPE, np.uint8)
+    two_fold[np.r_[20:40, 80:100], 3:] = 1  # 180-degree symmetric: ties between opposite sides
+    return {"empty": np.zeros(SHAPE, np.uint8), "corridor": corridor_map(), "sparse": sparse, "two_fold": two_fold}
+
+
+@pytest.mark.parametrize("name", ["empty", "corridor", "sparse", "two_fold"])
+def test_rolling_the_map_rolls_the_decoded_rows(name: str) -> None:
+    om = _maps_for_equivariance()[name]
+    cfg = DecodeConfig(k=5, include_first=True)
+    base = decode(equivariant_logits(om), om, cfg).per_sample(0)
+    assert len(base) == 5
+    sym = stabiliser(om)
+    for r in (1, 7, 30, 59, 60, 61, 101, 119):
+        rolled = np.roll(om, r, axis=0)
+        got = decode(equivariant_logits(rolled), rolled, cfg).per_sample(0)
+        # exact for a map without rotation symmetry; for a symmetric map, up to its own symmetry
+        options = [[((row + r + s) % NUM_ANGLES, col) for row, col in base] for s in sym]
+        assert got in options, (name, r, got, options[0])
+
+
+def test_rolling_is_equivariant_in_a_batch_and_with_the_real_predictor() -> None:
+    from pipeline.model.predictor import ObstaclePredictor, ObstaclePredictorConfig
+
+    torch.manual_seed(1)
+    model = ObstaclePredictor(ObstaclePredictorConfig(d_model=32, heads=2, ff=64, layers=2)).eval()
+    maps = _maps_for_equivariance()
+    batch = np.stack([maps["corridor"], maps["sparse"]]).astype(np.float32)
+    cfg = DecodeConfig(k=5, include_first=True)
+    with torch.no_grad():
+        base = decode(model(torch.from_numpy(batch)), batch, cfg)
+        for r in (3, 45, 90):
+            rolled = np.roll(batch, r, axis=1)
+            got = decode(model(torch.from_numpy(rolled)), rolled, cfg)
+            for b in range(2):
+                assert got.per_sample(b) == [((row + r) % NUM_ANGLES, col) for row, col in base.per_sample(b)]
+
+
+def test_clear_peaks_keep_the_greedy_order() -> None:
+    # A tie-break must not change anything when there are no ties.
+    rng = np.random.default_rng(3)
+    logits = rng.normal(size=(4,) + SHAPE).astype(np.float32)
+    wp = decode(logits, config=DecodeConfig(k=5))
+    for b in range(4):
+        work = logits[b].astype(np.float64).copy()
+        expect = []
+        for _ in range(5):
+            r, c = np.unravel_index(np.argmax(work), SHAPE)
+            expect.append((int(r), int(c)))
+            dr = np.abs(np.arange(NUM_ANGLES) - r)
+            dr = np.minimum(dr, NUM_ANGLES - dr)
+            dc = np.abs(np.arange(NUM_DISTANCES) - c)
+            work[(dr <= 5)[:, None] & (dc <= 7)[None, :]] = -np.inf
+        assert wp.per_sample(b) == expect

@@ -9,6 +9,17 @@ Steps (paper, "Masking for linear reachability"; DC-VLN ``nms``):
    +-``nms_cols`` distance bins around it, repeat up to ``k`` times. Selection runs on the masked
    logits (same order as the probabilities, no underflow); a masked cell is never picked, so fewer
    than ``k`` waypoints come back when the reachable cells run out.
+4. Ties (cells within ``tie_tol`` of the best remaining logit) are broken so that the result does
+   not depend on where the array starts: a rotation-equivariant predictor gives every row the same
+   logits on a featureless map, and a plain arg-max would then always take rows 0, 6, 12, ...
+   (all waypoints on the right-front). Among tied cells, the first pick prefers the most
+   probability mass inside its NMS box, then the mass lying more clockwise of it (the first
+   moment of the row masses about its row; this separates mirror images); later picks prefer
+   the largest angular distance to the picks so far, capped at ``120 / k`` rows (even spacing
+   is enough), then the smallest clockwise offset from the previous pick, then the nearest
+   column. Only a truly rotation-symmetric map falls through to the lowest row index. Every key is computed relative to the candidate's own row, so
+   rolling the map by ``r`` rows rolls the picks by ``r`` (up to the map's own symmetry); with no
+   ties the picks are the plain greedy ones.
 
 Differences from DC-VLN's code, on purpose:
 
@@ -42,10 +53,13 @@ class DecodeConfig:
     nms_cols: int = 7
     min_prob: float = 0.0
     include_first: bool = False  # also allow the first obstacle cell of a row (its lower edge)
+    tie_tol: float = 1e-4  # logits this close to the best remaining one are ties (export parity atol)
 
     def validate(self) -> None:
         if self.k < 1:
             raise ValueError(f"k must be >= 1, got {self.k}")
+        if not self.tie_tol >= 0.0:
+            raise ValueError(f"tie_tol must be >= 0, got {self.tie_tol}")
         if self.nms_rows < 0 or self.nms_cols < 0:
             raise ValueError("nms_rows and nms_cols must be >= 0")
         if not 0.0 <= self.min_prob < 1.0:
@@ -140,23 +154,91 @@ def _suppression_box(rows: torch.Tensor, cols: torch.Tensor, nms_rows: int, nms_
     return (dr <= nms_rows)[:, :, None] & (dc <= nms_cols)[:, None, :]
 
 
+_KEY_TOL = 1e-9  # probability-mass keys closer than this are ties (float64 sums of float32 probabilities)
+
+
+def _box_mass(probs: torch.Tensor, nms_rows: int, nms_cols: int) -> torch.Tensor:
+    """(B, 120, 12) float64: probability inside each cell's NMS box (circular rows, clipped columns)."""
+    p = probs.double()
+    n = min(nms_rows, NUM_ANGLES // 2)
+    wrapped = torch.cat([p[:, NUM_ANGLES - n:], p, p[:, : n + 1]], dim=1) if n else torch.cat([p, p[:, :1]], dim=1)
+    rs = torch.nn.functional.pad(torch.cumsum(wrapped, dim=1), (0, 0, 1, 0))
+    rows = rs[:, 2 * n + 1 : 2 * n + 1 + NUM_ANGLES] - rs[:, :NUM_ANGLES]
+    cs = torch.nn.functional.pad(torch.cumsum(rows, dim=-1), (1, 0))
+    c = torch.arange(NUM_DISTANCES, device=p.device)
+    hi = torch.clamp(c + nms_cols, max=NUM_DISTANCES - 1) + 1
+    lo = torch.clamp(c - nms_cols, min=0)
+    return cs[..., hi] - cs[..., lo]
+
+
+def _moment_weights(device: torch.device) -> torch.Tensor:
+    """(120, 120) float64 circulant ``W[s, r]`` = signed row offset of ``s`` from ``r`` in (-60, 60), 0 at 60."""
+    r = torch.arange(NUM_ANGLES, device=device)
+    off = (r[:, None] - r[None, :]) % NUM_ANGLES
+    off = torch.where(off > NUM_ANGLES // 2, off - NUM_ANGLES, off)
+    return torch.where(off.abs() == NUM_ANGLES // 2, 0, off).double()
+
+
+def _chirality(probs: torch.Tensor) -> torch.Tensor:
+    """(B, 120) float64: first moment of the row probabilities about each row, ``sum_j j f[r + j]``
+    over signed row offsets ``j`` in (-60, 60): positive when the mass lies clockwise of the row.
+
+    The sawtooth weights have no zero Fourier coefficient, so the key separates mirror images on
+    maps with any n-fold symmetry (a half-circle difference would vanish on 2-fold maps).
+    """
+    return probs.double().sum(dim=-1) @ _moment_weights(probs.device)
+
+
+def _keep_best(cand: torch.Tensor, key: torch.Tensor, tol: float) -> torch.Tensor:
+    """Candidates whose ``key`` is within ``tol`` of the best candidate key (per sample)."""
+    k = key.masked_fill(~cand, float("-inf"))
+    best = k.max(dim=1, keepdim=True).values
+    return cand & (k >= best - tol)
+
+
 @torch.no_grad()
 def nms(logits: torch.Tensor, config: DecodeConfig = DecodeConfig()) -> Waypoints:
     """Greedy circular NMS on (already masked) logits ``(B, 120, 12)``; see the module docstring."""
     logits = logits.detach().float()
     b = logits.shape[0]
-    probs = masked_softmax(logits).reshape(b, -1)
+    device = logits.device
+    probs3 = masked_softmax(logits)
+    probs = probs3.reshape(b, -1)
     work = logits.reshape(b, -1).clone()
+    cell = torch.arange(NUM_ANGLES * NUM_DISTANCES, device=device)
+    cell_row = cell // NUM_DISTANCES
+    spacing = NUM_ANGLES / config.k  # capped distance: picks this far apart are spread enough
+    row_ids = torch.arange(NUM_ANGLES, device=device)
+    picked = torch.full((b, config.k), -1, dtype=torch.int64, device=device)  # rows picked so far
     rows = torch.full((b, config.k), -1, dtype=torch.int64)
     cols = torch.full((b, config.k), -1, dtype=torch.int64)
     scores = torch.zeros((b, config.k))
     valid = torch.zeros((b, config.k), dtype=torch.bool)
     for i in range(config.k):
         best, ix = work.max(dim=1)
+        cand = work >= (best - config.tie_tol)[:, None]
+        tied = torch.isfinite(best) & (cand.sum(dim=1) > 1)
+        if bool(tied.any()):  # break ties on the tied samples only
+            t = tied.nonzero()[:, 0]
+            ct = cand[t]
+            if i == 0:
+                ct = _keep_best(ct, _box_mass(probs3[t], config.nms_rows, config.nms_cols).reshape(len(t), -1), _KEY_TOL)
+                ct = _keep_best(ct, _chirality(probs3[t])[:, cell_row], _KEY_TOL)
+            else:
+                prev = picked[t, :i]
+                dr = (row_ids[None, None, :] - prev[:, :, None]).abs()
+                dr = torch.minimum(dr, NUM_ANGLES - dr).masked_fill(prev[:, :, None] < 0, NUM_ANGLES)
+                nearest = dr.min(dim=1).values.double()  # (T, 120) row distance to the picks
+                ct = _keep_best(ct, torch.clamp(nearest, max=spacing)[:, cell_row], 1e-6)
+                offset = (cell_row[None, :] - prev[:, i - 1 : i]) % NUM_ANGLES  # clockwise from the last pick
+                ct = _keep_best(ct, -offset.double(), 0.5)
+            ix = ix.clone()
+            ix[t] = ct.to(torch.uint8).argmax(dim=1)  # first remaining candidate (lowest column)
         p = probs.gather(1, ix[:, None])[:, 0]
         ok = torch.isfinite(best) & (p > config.min_prob) if config.min_prob > 0 else torch.isfinite(best)
         r, c = ix // NUM_DISTANCES, ix % NUM_DISTANCES
-        rows[:, i] = torch.where(ok, r, -1).cpu()
+        picked[:, i] = torch.where(ok, r, -1)
+        rows[:, i] = picked[:, i].cpu()
         cols[:, i] = torch.where(ok, c, -1).cpu()
         scores[:, i] = torch.where(ok, p, 0.0).cpu()
         valid[:, i] = ok.cpu()
