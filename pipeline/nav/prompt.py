@@ -21,7 +21,7 @@ targets only it names (visited places for TopoGraph, supplementary places for Su
 Info).
 
 Drawing: each option's floor position (world, y-up) is projected into the four views with the
-camera intrinsics (:func:`project_to_view`); a filled circle and the id are drawn at the pixel;
+camera intrinsics (:func:`pipeline.nav.camera.project`); a filled circle and the id are drawn at the pixel;
 points behind the camera or outside the view are skipped. ORACLE semantics in the state
 (``labels``, ``room``, ``view_labels``) never enter the prompt: they are for offline policies.
 """
@@ -38,6 +38,7 @@ from typing import Any, Sequence
 import cv2
 import numpy as np
 
+from pipeline.nav.camera import Pose, project, view_camera
 from pipeline.nav.topograph import TopoGraph, trajectory_text
 
 DIRECTIONS = ("front", "right", "back", "left")
@@ -152,18 +153,10 @@ def project_to_view(points: np.ndarray, foot: np.ndarray, camera_height: float, 
     image coordinates: pixel ``(i, j)`` covers ``[i, i + 1) x [j, j + 1)``, its centre at +0.5 as the
     renderer's rays (:mod:`pipeline.render`), so the pixel index is ``floor(uv)``.
     """
-    from pipeline.conventions import pinhole_intrinsics, world_to_camera_extrinsic  # noqa: PLC0415
-
-    origin = np.asarray(foot, np.float64).reshape(3) + np.array([0.0, camera_height, 0.0])
-    ext = world_to_camera_extrinsic(origin, float(view_heading))
-    pts = np.asarray(points, np.float64).reshape(-1, 3)
-    cam = pts @ ext[:3, :3].T + ext[:3, 3]
-    z = cam[:, 2]
-    safe = np.where(z > 0.05, z, 1.0)
-    uvw = cam @ pinhole_intrinsics(width, height, hfov).T
-    uv = uvw[:, :2] / safe[:, None]
-    visible = (z > 0.05) & (uv[:, 0] >= 0) & (uv[:, 0] < width) & (uv[:, 1] >= 0) & (uv[:, 1] < height)
-    return uv, visible
+    cam = view_camera(0, Pose(np.asarray(foot, np.float64).reshape(3), float(view_heading)), width, height, hfov,
+                      camera_height)
+    uv, depth, in_view = project(points, cam)
+    return uv, in_view & (depth > 0.05)
 
 
 def draw_ids(image: np.ndarray, uv: np.ndarray, visible: np.ndarray, ids: Sequence[int]) -> np.ndarray:
