@@ -1,0 +1,353 @@
+"""Navigation evaluation: run a policy over episodes, log each as it finishes, resume, aggregate.
+
+* **Episodes** (:func:`load_episodes`): the generated set (``data/episodes/<split>.json.gz`` and
+  its ``_gt``) or any VLN-CE R2R-CE / RxR-CE file pair named in params, kept where the scene (the
+  MP3D scan id for real files) exists under ``data/scenes``; :func:`select_episodes` takes a
+  deterministic seeded subset of ``max_episodes``.
+* **Run** (:func:`run_episodes`): a thread pool of ``concurrency`` workers (the API is the
+  bottleneck of an MLLM policy; offline policies use one worker). Each finished episode is
+  appended to ``episodes.jsonl`` with its step log to ``steps.jsonl`` (one line per decision:
+  prompt text, reply, fallback, usage), each line flushed and fsync'd, steps before the episode
+  line, so the episode line is the commit record.
+* **Resume**: every record carries the run ``fingerprint`` (policy, model, switches, waypoint
+  source, navigator settings, embodiment, episode file digest: :func:`run_fingerprint`).
+  Episodes already in ``episodes.jsonl`` with the same fingerprint are skipped; records of
+  another fingerprint make the log start afresh; a torn last line (a kill mid-write) and step
+  lines of unfinished episodes are dropped (:func:`prepare_logs`). The reply cache replays the
+  requests the killed run already paid for, so nothing is paid twice.
+* **Aggregate** (:func:`summarise`): both success protocols of ``pipeline/metrics/nav.py`` with
+  scene-clustered bootstrap CIs; API calls, tokens, cost, latency and fallbacks.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import threading
+import time
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
+from pathlib import Path
+from typing import Any, Callable, Iterable, Sequence
+
+import numpy as np
+
+from pipeline.io import InputError
+
+EPISODES_LOG = "episodes.jsonl"
+STEPS_LOG = "steps.jsonl"
+PROTOCOLS = ("official", "waypoint")
+TABLE_KEYS = (("ne", "NE↓", 1.0), ("oracle_success", "OSR↑", 100.0), ("success", "SR↑", 100.0),
+              ("spl", "SPL↑", 100.0), ("ndtw", "nDTW↑", 100.0))
+USAGE_COUNTERS = ("prompt_tokens", "completion_tokens", "reasoning_tokens", "cost_usd", "latency_s", "calls",
+                  "retries", "cached")
+
+
+# ----------------------------------------------------------------------------- episodes
+
+def load_episodes(episodes_path: str | Path, gt_path: str | Path | None, scene_ids: Iterable[str],
+                  languages: Sequence[str] | None = None) -> tuple[list[Any], dict[str, int]]:
+    """Episodes of a VLN-CE file whose scene is available; ``(episodes, counts)``.
+
+    ``scene_ids``: the scenes under ``data/scenes`` (MP3D scan ids for real meshes). Episodes of
+    other scenes are dropped and counted (``counts["no_scene"]``); none left raises InputError
+    naming the file and the scenes it asks for.
+    """
+    from pipeline.nav.episodes import read_episodes
+
+    p = Path(episodes_path)
+    if not p.is_file():
+        raise InputError(f"nav.episodes_path: episode file not found: {p}")
+    gt = Path(gt_path) if gt_path else None
+    if gt is not None and not gt.is_file():
+        raise InputError(f"nav.gt_path: ground-truth file not found: {gt}")
+    episodes = read_episodes(p, gt, languages=languages)
+    have = set(scene_ids)
+    kept = [e for e in episodes if e.scene_id in have]
+    counts = {"in_file": len(episodes), "no_scene": len(episodes) - len(kept), "kept": len(kept)}
+    if episodes and not kept:
+        want = sorted({e.scene_id for e in episodes})[:8]
+        raise InputError(f"{p}: none of its scenes {want} is under data/scenes (have {sorted(have)[:8]}); "
+                         "import the meshes with the scenes stage (scenes.source: meshes, scenes.meshes.dir)")
+    return kept, counts
+
+
+def select_episodes(episodes: Sequence[Any], max_episodes: int, seed: int) -> list[Any]:
+    """A deterministic subset of at most ``max_episodes`` (0 = all), in the file's order.
+
+    The subset is a seeded random choice, so it spreads over scenes; the same seed and file
+    give the same subset, and a larger ``max_episodes`` keeps the smaller subset's episodes.
+    """
+    if max_episodes <= 0 or max_episodes >= len(episodes):
+        return list(episodes)
+    rank = np.random.default_rng(seed).permutation(len(episodes))
+    keep = set(int(i) for i in np.argsort(rank)[:max_episodes])
+    return [e for i, e in enumerate(episodes) if i in keep]
+
+
+def file_digest(*paths: str | Path | None) -> str:
+    """SHA-256 (hex, 16 chars) of the bytes of the given files (missing/None skipped)."""
+    h = hashlib.sha256()
+    for p in paths:
+        if p and Path(p).is_file():
+            h.update(Path(p).read_bytes())
+    return h.hexdigest()[:16]
+
+
+def run_fingerprint(settings: dict[str, Any]) -> str:
+    """Hex digest of the settings that define a run's results (canonical JSON)."""
+    text = json.dumps(settings, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+
+
+# ----------------------------------------------------------------------------- logs
+
+def _append_lines(path: Path, records: Sequence[dict[str, Any]]) -> None:
+    data = "".join(json.dumps(r, separators=(",", ":"), default=_json_default) + "\n" for r in records)
+    with open(path, "ab") as fh:
+        fh.write(data.encode("utf-8"))
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.floating, np.integer, np.bool_)):
+        return obj.item()
+    if dataclasses.is_dataclass(obj):
+        return dataclasses.asdict(obj)
+    return str(obj)
+
+
+def read_jsonl(path: str | Path) -> list[dict[str, Any]]:
+    """Records of a JSONL file; unparseable lines (a torn last write) are skipped."""
+    p = Path(path)
+    if not p.is_file():
+        return []
+    out = []
+    for line in p.read_bytes().split(b"\n"):
+        if not line.strip():
+            continue
+        try:
+            rec = json.loads(line)
+        except ValueError:
+            continue
+        if isinstance(rec, dict):
+            out.append(rec)
+    return out
+
+
+def _rewrite(path: Path, records: Sequence[dict[str, Any]]) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as fh:
+        for r in records:
+            fh.write((json.dumps(r, separators=(",", ":"), default=_json_default) + "\n").encode("utf-8"))
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def prepare_logs(out_dir: str | Path, fingerprint: str) -> dict[str, dict[str, Any]]:
+    """Finished episodes of this run (``{episode_id: record}``) after cleaning the logs.
+
+    Keeps the records with ``fingerprint`` (first one per id), rewrites both logs atomically
+    without torn lines, records of other runs, repeated ids and the steps of unfinished episodes.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ep_path, st_path = out / EPISODES_LOG, out / STEPS_LOG
+    finished: dict[str, dict[str, Any]] = {}
+    for rec in read_jsonl(ep_path):
+        if rec.get("fingerprint") == fingerprint and "episode_id" in rec:
+            finished.setdefault(str(rec["episode_id"]), rec)
+    steps = [s for s in read_jsonl(st_path)
+             if s.get("fingerprint") == fingerprint and str(s.get("episode_id")) in finished]
+    _rewrite(ep_path, list(finished.values()))
+    _rewrite(st_path, steps)
+    return finished
+
+
+# ----------------------------------------------------------------------------- running
+
+@dataclasses.dataclass
+class EpisodeOutcome:
+    """What running one episode produced (the runner's return value)."""
+
+    result: Any  # pipeline.nav.env.EpisodeResult
+    metrics: dict[str, dict[str, Any]]  # {protocol: measures} (pipeline.metrics.nav.episode_metrics_all)
+    steps: list[dict[str, Any]]  # one record per decision (prompt text, reply, fallback, usage)
+    info: dict[str, Any] = dataclasses.field(default_factory=dict)  # timings, graph size, ...
+
+
+def usage_totals(steps: Sequence[dict[str, Any]]) -> dict[str, float]:
+    """Sum of the usage counters over an episode's decisions."""
+    tot = {k: 0.0 for k in USAGE_COUNTERS}
+    for s in steps:
+        u = s.get("usage") or {}
+        for k in USAGE_COUNTERS:
+            tot[k] += float(u.get(k, 0) or 0)
+    return tot
+
+
+def fallback_counts(steps: Sequence[dict[str, Any]]) -> dict[str, int]:
+    """Number of decisions per fallback reason."""
+    out: dict[str, int] = {}
+    for s in steps:
+        f = s.get("fallback")
+        if f:
+            out[f] = out.get(f, 0) + 1
+    return out
+
+
+def episode_record(episode: Any, outcome: EpisodeOutcome, policy_name: str, fingerprint: str,
+                   wall_s: float) -> dict[str, Any]:
+    """The JSON record of one finished episode (positions rounded to 1 mm)."""
+    r = outcome.result
+    return {
+        "fingerprint": fingerprint,
+        "episode_id": str(episode.episode_id),
+        "scene_id": str(episode.scene_id),
+        "policy": policy_name,
+        "instruction": episode.instruction,
+        "metrics": outcome.metrics,
+        "usage": usage_totals(outcome.steps),
+        "fallbacks": fallback_counts(outcome.steps),
+        "decisions": len(outcome.steps),
+        "stop_called": bool(r.stop_called),
+        "steps": int(r.steps),
+        "collisions": int(r.collisions),
+        "positions": np.round(np.asarray(r.positions, np.float64), 3).tolist(),
+        "goal": np.asarray(episode.goal_position, np.float64).round(3).tolist(),
+        "reference_path": np.asarray(episode.reference_path, np.float64).round(3).tolist(),
+        "wall_s": round(float(wall_s), 3),
+        "info": outcome.info,
+    }
+
+
+def run_episodes(
+    episodes: Sequence[Any],
+    runner: Callable[[Any], EpisodeOutcome],
+    out_dir: str | Path,
+    fingerprint: str,
+    policy_name: str,
+    concurrency: int = 1,
+    on_done: Callable[[dict[str, Any]], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Run the unfinished ``episodes`` with ``runner`` on ``concurrency`` threads; resume-safe.
+
+    Returns the records of all ``episodes`` (finished before or now) in the input order. An
+    exception in one episode stops the run after the running ones finish (and is re-raised):
+    finished episodes stay logged, so the next run resumes.
+    """
+    out = Path(out_dir)
+    finished = prepare_logs(out, fingerprint)
+    todo = [e for e in episodes if str(e.episode_id) not in finished]
+    lock = threading.Lock()
+
+    def one(ep: Any) -> dict[str, Any]:
+        t0 = time.perf_counter()
+        outcome = runner(ep)
+        rec = episode_record(ep, outcome, policy_name, fingerprint, time.perf_counter() - t0)
+        steps = [dict(s, fingerprint=fingerprint, episode_id=str(ep.episode_id), decision=i)
+                 for i, s in enumerate(outcome.steps)]
+        with lock:  # steps first, then the episode line that commits them
+            _append_lines(out / STEPS_LOG, steps)
+            _append_lines(out / EPISODES_LOG, [rec])
+            finished[rec["episode_id"]] = rec
+        if on_done is not None:
+            on_done(rec)
+        return rec
+
+    workers = max(1, int(concurrency))
+    if workers == 1:
+        for ep in todo:
+            one(ep)
+    else:
+        error: BaseException | None = None
+        with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="nav-eval") as pool:
+            pending: set[Future] = set()
+            it = iter(todo)
+            while True:
+                while error is None and len(pending) < workers:
+                    ep = next(it, None)
+                    if ep is None:
+                        break
+                    pending.add(pool.submit(one, ep))
+                if not pending:
+                    break
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for f in done:
+                    if f.exception() is not None and error is None:
+                        error = f.exception()
+        if error is not None:
+            raise error
+    return [finished[str(e.episode_id)] for e in episodes if str(e.episode_id) in finished]
+
+
+# ----------------------------------------------------------------------------- summary
+
+def summarise(records: Sequence[dict[str, Any]], seed: int, n_boot: int = 2000) -> dict[str, Any]:
+    """Headline numbers: per protocol the aggregate with scene-clustered CIs; usage and fallbacks."""
+    from pipeline.metrics.nav import aggregate
+
+    if not records:
+        raise ValueError("summarise: no finished episodes")
+    scenes = [r["scene_id"] for r in records]
+    protocols = {}
+    for proto in PROTOCOLS:
+        per = [r["metrics"][proto] for r in records if proto in r["metrics"]]
+        if per:
+            protocols[proto] = aggregate(per, clusters=scenes if len(set(scenes)) > 1 else None, seed=seed,
+                                         n_boot=n_boot)
+    usage = {k: float(sum(r["usage"].get(k, 0.0) for r in records)) for k in USAGE_COUNTERS}
+    decisions = int(sum(r["decisions"] for r in records))
+    fallbacks: dict[str, int] = {}
+    for r in records:
+        for k, v in r["fallbacks"].items():
+            fallbacks[k] = fallbacks.get(k, 0) + int(v)
+    return {
+        "episodes": len(records),
+        "scenes": len(set(scenes)),
+        "decisions": decisions,
+        "protocols": protocols,
+        "usage": {**usage, "tokens": usage["prompt_tokens"] + usage["completion_tokens"],
+                  "cost_usd_per_episode": usage["cost_usd"] / len(records),
+                  "latency_s_per_call": usage["latency_s"] / usage["calls"] if usage["calls"] else 0.0},
+        "fallbacks": fallbacks,
+        "fallback_rate": (sum(fallbacks.values()) / decisions) if decisions else 0.0,
+    }
+
+
+def _cell(m: dict[str, Any] | None, key: str, scale: float) -> str:
+    v = (m or {}).get(key)
+    if not isinstance(v, dict) or v.get("mean") is None or not np.isfinite(v["mean"]):
+        return "–"
+    return f"{v['mean'] * scale:.2f} [{v['ci_low'] * scale:.1f}, {v['ci_high'] * scale:.1f}]" if scale == 1.0 else \
+        f"{v['mean'] * scale:.1f} [{v['ci_low'] * scale:.1f}, {v['ci_high'] * scale:.1f}]"
+
+
+def table_markdown(rows: dict[str, dict[str, Any]], title: str) -> str:
+    """The paper's Table I layout (NE, OSR, SR, SPL, plus nDTW), one block per protocol.
+
+    ``rows``: label -> ``{protocol: aggregate}``; each cell is ``mean [95% CI]`` (NE in metres,
+    the rest in %).
+    """
+    lines = [f"## {title}", ""]
+    for proto in PROTOCOLS:
+        if not any(proto in r for r in rows.values()):
+            continue
+        rule = ("STOP required, success < 3.0 m, OSR over every low-level position" if proto == "official"
+                else "no STOP needed, success = final distance <= 3.0 m")
+        lines += [f"**Protocol `{proto}`** ({rule}); mean [95% CI]", "",
+                  "| Method | " + " | ".join(h for _, h, _ in TABLE_KEYS) + " | episodes |",
+                  "|---|" + "---:|" * (len(TABLE_KEYS) + 1)]
+        for label, r in rows.items():
+            m = r.get(proto)
+            if m is None:
+                continue
+            lines.append(f"| {label} | " + " | ".join(_cell(m, k, s) for k, _, s in TABLE_KEYS)
+                         + f" | {m.get('episodes', '–')} |")
+        lines.append("")
+    return "\n".join(lines)

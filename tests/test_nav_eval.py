@@ -1,0 +1,129 @@
+"""The navigation-evaluation engine and stage: logging, resume after a kill, subsets, tables."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.nav.evaluation import (
+    EPISODES_LOG,
+    STEPS_LOG,
+    prepare_logs,
+    read_jsonl,
+    run_episodes,
+    select_episodes,
+    summarise,
+    table_markdown,
+)
+from pipeline.nav.policies.cache import request_key
+from tests.fake_openai_server import FakeOpenAIServer
+from tests.nav_eval_toy import DECISIONS, toy_episodes, toy_policy, toy_runner
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(autouse=True)
+def _key(monkeypatch):
+    monkeypatch.setenv("OPENAI_API_KEY", "sk-test")
+
+
+def test_select_episodes_is_deterministic_and_nested():
+    eps = toy_episodes(40)
+    a, b = select_episodes(eps, 10, seed=7), select_episodes(eps, 10, seed=7)
+    assert [e.episode_id for e in a] == [e.episode_id for e in b]
+    assert len(a) == 10 and len({e.scene_id for e in a}) == 2
+    big = {e.episode_id for e in select_episodes(eps, 20, seed=7)}
+    assert {e.episode_id for e in a} <= big
+    assert [e.episode_id for e in select_episodes(eps, 0, seed=7)] == [e.episode_id for e in eps]
+    assert {e.episode_id for e in select_episodes(eps, 10, seed=8)} != {e.episode_id for e in a}
+
+
+def test_run_logs_each_episode_and_resume_skips_finished(tmp_path):
+    eps = toy_episodes(5)
+    with FakeOpenAIServer() as srv:
+        pol = toy_policy(srv.base_url, str(tmp_path / "cache/replies.jsonl"))
+        calls = []
+
+        def runner(ep, _inner=toy_runner(pol)):
+            calls.append(ep.episode_id)
+            if ep.episode_id == "103" and calls.count("103") == 1:
+                raise RuntimeError("simulated crash")
+            return _inner(ep)
+
+        with pytest.raises(RuntimeError, match="simulated crash"):
+            run_episodes(eps, runner, tmp_path, "fp", pol.name, concurrency=1)
+        assert [r["episode_id"] for r in read_jsonl(tmp_path / EPISODES_LOG)] == ["100", "101", "102"]
+        recs = run_episodes(eps, runner, tmp_path, "fp", pol.name, concurrency=1)
+    assert calls == ["100", "101", "102", "103", "103", "104"]  # finished ones not rerun
+    assert [r["episode_id"] for r in recs] == ["100", "101", "102", "103", "104"]
+    steps = read_jsonl(tmp_path / STEPS_LOG)
+    assert Counter(s["episode_id"] for s in steps) == {e.episode_id: DECISIONS for e in eps}
+    # another fingerprint (changed settings) starts afresh
+    assert prepare_logs(tmp_path, "other") == {} and read_jsonl(tmp_path / EPISODES_LOG) == []
+
+
+def test_killed_run_resumes_without_losing_repeating_or_paying_twice(tmp_path):
+    """SIGKILL a real evaluation process mid-run (two workers), then resume in this process."""
+    n = 8
+    with FakeOpenAIServer() as srv:
+        env = dict(os.environ, PYTHONPATH=str(REPO))
+        proc = subprocess.Popen([sys.executable, "-m", "tests.nav_eval_toy", srv.base_url, str(tmp_path), str(n), "0.15"],
+                                cwd=REPO, env=env)
+        try:
+            deadline = time.time() + 60
+            while time.time() < deadline:
+                if len(read_jsonl(tmp_path / EPISODES_LOG)) >= 3:
+                    break
+                time.sleep(0.02)
+            else:
+                pytest.fail("the evaluation subprocess did not finish 3 episodes in time")
+        finally:
+            proc.send_signal(signal.SIGKILL)
+            proc.wait(timeout=10)
+        before = {r["episode_id"] for r in read_jsonl(tmp_path / EPISODES_LOG)}
+        assert 3 <= len(before) < n
+        keys_before = [request_key(r) for r in srv.chat_requests]
+        stored = {r["key"] for r in read_jsonl(tmp_path / "cache/replies.jsonl")}
+        in_flight = [k for k in keys_before if k not in stored]  # sent, reply not yet stored when killed
+        assert len(in_flight) <= 2  # at most one per worker
+        pol = toy_policy(srv.base_url, str(tmp_path / "cache/replies.jsonl"))
+        ran = []
+
+        def runner(ep, _inner=toy_runner(pol)):
+            ran.append(ep.episode_id)
+            return _inner(ep)
+
+        recs = run_episodes(toy_episodes(n), runner, tmp_path, "fp-toy", pol.name, concurrency=2)
+        keys = [request_key(r) for r in srv.chat_requests]
+    assert sorted(ran) == sorted(set(e.episode_id for e in toy_episodes(n)) - before)  # finished ones skipped
+    ids = [r["episode_id"] for r in read_jsonl(tmp_path / EPISODES_LOG)]
+    assert sorted(ids) == sorted(e.episode_id for e in toy_episodes(n)) and len(recs) == n  # none lost or repeated
+    repeated = [k for k, c in Counter(keys).items() if c > 1]
+    assert set(repeated) <= set(in_flight)  # no stored reply was paid twice
+    assert len(set(keys)) == n * DECISIONS and len(keys_before) < len(keys)
+    cached = sum(r["usage"]["cached"] for r in recs)
+    # the killed episodes' stored replies came from the cache
+    assert cached == len(keys_before) - len(in_flight) - len(before) * DECISIONS
+
+
+def test_summary_and_table_layout(tmp_path):
+    with FakeOpenAIServer() as srv:
+        pol = toy_policy(srv.base_url, str(tmp_path / "cache/replies.jsonl"))
+        recs = run_episodes(toy_episodes(4), toy_runner(pol), tmp_path, "fp", pol.name)
+    s = summarise(recs, seed=1, n_boot=200)
+    assert s["episodes"] == 4 and s["scenes"] == 2 and s["decisions"] == 4 * DECISIONS
+    assert s["usage"]["calls"] == 4 * DECISIONS and s["usage"]["prompt_tokens"] == 4 * DECISIONS * 1000
+    assert s["protocols"]["official"]["success"]["mean"] == 1.0
+    md = table_markdown({"ours": s["protocols"]}, "Table I")
+    assert "| Method | NE↓ | OSR↑ | SR↑ | SPL↑ | nDTW↑ | episodes |" in md
+    assert "| ours | 0.50 [0.5, 0.5] | 100.0 [100.0, 100.0] | 100.0 [100.0, 100.0]" in md
+    assert "`official`" in md and "`waypoint`" in md
