@@ -14,22 +14,34 @@ Implementation notes
       surface height of a cell is sampled by one vertical ray through the cell centre.
       Layers are ordered from the lowest surface up (layer 0 lowest); when a cell has more
       than ``max_layers`` walkable surfaces the highest ones are dropped.
-    * Orientation: the mesh's global winding is taken from the first hits from above (an
-      outside face, so it should face up; real collision meshes are often inverted). Hits of
-      one ray within 0.1 mm are merged. A floor is a merged hit with an up-facing flat face
-      (``n_y >= cos(max_slope)``) and no down-facing one, whose next hit above (if any) is
-      down-facing only and at least ``agent_height`` higher; an up-facing face above means the
-      gap is the inside of a solid (a wall standing on the floor). This needs consistently
-      wound geometry; coincident faces (wall bottom on floor top), which Embree may report
-      only once, are handled by checking both ends of the gap. That misses a solid whose top
-      and bottom both coincide with other faces (a wall from floor slab to ceiling slab), so a
-      floor is also rejected when it lies inside a solid: from its cell centre, raised by 0.15,
-      0.45 and 0.75 ``agent_height``, horizontal rays along +-x and +-z are cast, and any
-      first hit within 1 m that is a back face (``n . d > 0`` with the global winding) means
-      inside (from free space the first hit is always a front face of closed solids). With
-      ``winding="auto"`` a mesh where the orientation test keeps under half the unoriented
-      floors (open or inconsistently wound, like the hospital collision mesh) falls back to
-      ``|n_y|`` floors and headroom only, without the inside test.
+    * Quantisation: hit heights, normal components and horizontal hit distances are rounded
+      to ``QUANTUM`` (0.1 mm) and every decision on them compares integers, so last-bit
+      differences between machines or Embree code paths do not change the model (hits of
+      one ray are ordered by height, then face index). Hits within one quantum are merged.
+    * Orientation: a floor is a merged hit with an up-facing flat face (``n_y >=
+      cos(max_slope)``, with the winding ``sign``) and no down-facing one, whose next hit above
+      (if any) is down-facing only and at least ``agent_height`` higher; an up-facing face
+      above means the gap is the inside of a solid (a wall standing on the floor). ``sign`` is
+      voted: the winding whose floors cover more cells wins, a floor under a ceiling counting
+      twice a floor open above, ties +1 (normals point into free space). So closed,
+      outward-wound houses (floors and roofs), inverted collision meshes and scanned
+      single-sided interiors (floor faces up, ceiling faces down into the room, whose first
+      hit from above is the ceiling's back) all get the right winding. A down-facing-only flat
+      hit under a proper ceiling is a locally inverted floor (a flipped patch of a scan) and
+      counts too. Double-sided faces (a twin face of opposite winding on the same vertices,
+      :func:`double_sided_faces`; a ray caster reports one of the pair) face both ways.
+      Coincident faces (wall bottom on floor top), which Embree may report only once, are
+      handled by checking both ends of the gap. That misses a solid whose top and bottom both
+      coincide with other faces (a wall from floor slab to ceiling slab), so a floor is also
+      rejected when it lies inside a solid: from its cell centre, raised by 0.15, 0.45 and
+      0.75 ``agent_height``, horizontal rays along +-x and +-z are cast, and any first hit
+      within 1 m that is a one-sided back face (``n . d > 0`` with the winding) means inside
+      (from free space the first hit is always a front face of closed solids). With
+      ``winding="auto"`` a mesh whose oriented floors score under half the unoriented ones
+      (flat with headroom either way, same weights; open or inconsistently wound meshes like
+      the hospital collision mesh) falls back to ``|n_y|`` floors and headroom only, without
+      the inside test. Known limit: a flipped *ceiling* patch hides the floor under it (an
+      up-facing face above a floor is how walls standing on floors show).
     * Erosion: a walkable surface is a *boundary* surface when one of its 8 neighbour cells
       has no surface within ``max_climb`` of it (or lies off the grid). Its clearance is the
       distance from its centre to the nearest point of such a cell (``cs/2`` orthogonal,
@@ -62,7 +74,11 @@ FORMAT_VERSION = 1
 DIRS = np.array([[0, 1], [1, 0], [0, -1], [-1, 0], [1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=np.int64)
 _DIR_LUT = np.full((3, 3), -1, dtype=np.int64)
 _DIR_LUT[DIRS[:, 0] + 1, DIRS[:, 1] + 1] = np.arange(8)
-_MERGE_EPS = 1e-4  # m: hits of one ray closer than this are one surface (shared edges)
+# Ray-cast heights, normal components and distances are rounded to this grid (m, or unit for
+# normals) before any comparison, so that last-bit differences between machines / Embree code
+# paths cannot move a decision; hits of one ray within one quantum are one surface.
+QUANTUM = 1e-4
+_FACING = 1e-3  # |n_y| (or |n . d|) above this: the face points up / down (toward / away)
 # Heights above a candidate floor, as fractions of agent_height (0.22, 0.67 and 1.12 m for
 # 1.5 m), where horizontal rays test for "inside a solid"; odd values, so that the rays do not
 # graze horizontal faces at round heights. Below agent_height: in the floor's free gap.
@@ -108,18 +124,19 @@ class NavConfig:
 
 def _cast_hits(
     scene, normals: np.ndarray, xs: np.ndarray, zs: np.ndarray, top: float, nthreads: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """All hits of downward rays through the cell centres, sorted by (ray, y descending).
 
     ``scene`` is the mesh's raycasting scene and ``normals`` its (M, 3) face normals.
-    Returns ``ray`` (flat cell index ``row*W + col``), ``y`` (m) and ``ny`` (face normal y).
+    Returns ``ray`` (flat cell index ``row*W + col``), ``y`` (m), ``ny`` (face normal y) and
+    ``prim`` (face index).
     """
     import open3d as o3d
 
     normals_y = normals[:, 1]
     gx, gz = np.meshgrid(xs.astype(np.float32), zs.astype(np.float32))
     n = gx.size
-    rays_out, y_out, ny_out = [], [], []
+    rays_out, y_out, prim_out = [], [], []
     chunk = 1 << 20
     for s in range(0, n, chunk):
         e = min(n, s + chunk)
@@ -131,17 +148,34 @@ def _cast_hits(
         prim = res["primitive_ids"].numpy().astype(np.int64)
         rays_out.append(rid)
         y_out.append(top - t)
-        ny_out.append(normals_y[prim])
+        prim_out.append(prim)
     ray = np.concatenate(rays_out)
     y = np.concatenate(y_out)
-    ny = np.concatenate(ny_out)
-    order = np.lexsort((-y, ray))
-    return ray[order], y[order], ny[order]
+    prim = np.concatenate(prim_out)
+    order = np.lexsort((prim, -y, ray))  # face index last: the order never depends on threads
+    return ray[order], y[order], normals_y[prim[order]], prim[order]
+
+
+def double_sided_faces(mesh: SceneMesh) -> np.ndarray:
+    """(M,) bool: faces with a twin of opposite winding on the same three vertices (to 0.1 mm).
+
+    Double-sided surfaces are often modelled so; a ray caster reports only one face of a
+    coincident pair, so such a face says nothing about which side is free space.
+    """
+    tri = np.rint(mesh.vertices[mesh.faces] / QUANTUM).astype(np.int64)  # (M, 3, 3)
+    order = np.lexsort((tri[..., 2], tri[..., 1], tri[..., 0]), axis=-1)
+    key = np.take_along_axis(tri, order[..., None], axis=1).reshape(len(tri), 9)
+    _, first, group = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    group = group.ravel()
+    normals = mesh.face_normals()
+    opposite = np.einsum("ij,ij->i", normals, normals[first][group]) < 0
+    return np.bincount(group, weights=opposite, minlength=len(first))[group] > 0
 
 
 def _inside_solid(
     scene,
     normals: np.ndarray,
+    double: np.ndarray,
     sign: float,
     px: np.ndarray,
     py: np.ndarray,
@@ -153,8 +187,8 @@ def _inside_solid(
 
     From each point raised by each of ``lifts`` (m), 4 horizontal rays (+-x, +-z) are cast. From
     free space the first hit is always the outside of some solid, a front face; so a ray whose
-    first hit is a back face (``sign * n . d > 0``, ``sign`` the global winding) started inside a
-    solid. The converse fails: inside, a ray may first meet a solid crossing this one or an
+    first hit is a back face (``sign * n . d > 0``, ``sign`` the global winding; never a face
+    of ``double``, the (M,) double-sided faces) started inside a solid. The converse fails: inside, a ray may first meet a solid crossing this one or an
     abutting one whose coincident face Embree reports instead (the procedural houses' walls are
     two half-walls back to back, windows and furniture sit flush on them), so one back face
     within ``_INSIDE_REACH`` among all the rays is enough; the reach bounds what a stray open
@@ -179,11 +213,18 @@ def _inside_solid(
         rays[..., 3:] = dirs
         rays = rays.reshape(-1, 6)
         res = scene.cast_rays(o3d.core.Tensor(rays), nthreads=nthreads)
-        hit = res["t_hit"].numpy() <= _INSIDE_REACH
+        t_hit = res["t_hit"].numpy()
+        hit = np.isfinite(t_hit) & (_quanta(np.minimum(t_hit, 1e6)) <= _quanta(_INSIDE_REACH))
         prim = np.where(hit, res["primitive_ids"].numpy().astype(np.int64), 0)
-        back = hit & (sign * np.einsum("ij,ij->i", normals[prim], rays[:, 3:]) > 1e-3)
+        facing = _quanta(sign * np.einsum("ij,ij->i", normals[prim], rays[:, 3:]))
+        back = hit & (facing > _quanta(_FACING)) & ~double[prim]
         out[s:e] = back.reshape(e - s, k).any(axis=1)
     return out
+
+
+def _quanta(values: np.ndarray | float) -> np.ndarray:
+    """Metres (or unit-vector components) -> int64 multiples of ``QUANTUM`` (0.1 mm)."""
+    return np.rint(np.asarray(values, np.float64) / QUANTUM).astype(np.int64)
 
 
 def _walkable_heights(
@@ -193,43 +234,74 @@ def _walkable_heights(
     shape: tuple[int, int],
     config: NavConfig,
     inside=None,
+    double: np.ndarray | None = None,
 ) -> np.ndarray:
     """(L, H, W) float32 walkable surface heights (NaN none), layer 0 lowest.
 
+    ``ray`` (flat cell index), ``y`` (m) and ``ny`` (face normal y) are the hits sorted by
+    (ray, y descending); ``double`` (optional, per hit) marks hits on double-sided faces,
+    which face both ways. Heights and normals are quantised to ``QUANTUM`` first and every
+    decision compares integers, so last-bit noise of the ray caster cannot move a decision.
     ``inside(ray, y, sign)`` (optional) returns a bool mask of candidate surfaces lying inside
-    a solid (``sign`` the global winding); it is applied only when winding is trusted.
+    a solid (``sign`` the winding); it is applied only when winding is trusted.
     """
     h, w = shape
     if len(ray) == 0:
         return np.full((1, h, w), np.nan, np.float32)
-    # Merge coincident hits of one ray (shared triangle edges, coplanar faces).
-    new_group = np.r_[True, (ray[1:] != ray[:-1]) | (y[:-1] - y[1:] > _MERGE_EPS)]
+    yq, nq = _quanta(y), _quanta(ny)
+    double = np.zeros(len(ray), bool) if double is None else np.asarray(double, bool)
+    # Merge coincident hits of one ray (shared triangle edges, coplanar faces): within one quantum.
+    new_group = np.r_[True, (ray[1:] != ray[:-1]) | (yq[:-1] - yq[1:] > 1)]
     starts = np.flatnonzero(new_group)
-    ray, y = ray[starts], y[starts]
-    cos_slope = math.cos(math.radians(config.max_slope))
-    first = np.r_[True, ray[1:] != ray[:-1]]
-    # Global winding: the first hit from above is an outside face, so it should face up.
-    sign = 1.0 if np.mean(ny[starts][first] >= 0) >= 0.5 else -1.0
-    up = np.maximum.reduceat(sign * ny, starts) >= cos_slope
-    down_any = np.minimum.reduceat(sign * ny, starts) < -1e-3
-    up_any = np.maximum.reduceat(sign * ny, starts) > 1e-3
-    # Free interval above a floor: bounded below by an up-facing face only and above by a
-    # down-facing face only (or nothing); an up-facing face above means we are inside a solid.
-    above_ok = np.r_[True, down_any[:-1] & ~up_any[:-1]] | first
-    gap = np.where(first, np.inf, np.r_[np.inf, y[:-1] - y[1:]])
-    loose = ((up | (np.minimum.reduceat(sign * ny, starts) <= -cos_slope))) & (gap >= config.agent_height)
-    ok = loose & up & ~down_any & above_ok
-    oriented = not (config.winding == "ignore" or (config.winding == "auto" and ok.sum() < 0.5 * loose.sum()))
+    ray, yq = ray[starts], yq[starts]
+    single = np.where(double, 0, nq)  # one-sided faces: their normal says where free space is
+    n_max, n_min = np.maximum.reduceat(single, starts), np.minimum.reduceat(single, starts)
+    sheet = np.maximum.reduceat(np.where(double, np.abs(nq), 0), starts)  # |n_y| of double-sided faces
+    cos_q = int(_quanta(math.cos(math.radians(config.max_slope))))
+    tilt_q = int(_quanta(_FACING))
+    first = np.r_[True, ray[1:] != ray[:-1]]  # nothing above this surface
+    gap = np.where(first, np.iinfo(np.int64).max, np.r_[0, yq[:-1] - yq[1:]])
+    tall = gap >= int(_quanta(config.agent_height))
+    loose = (np.maximum(np.maximum(n_max, -n_min), sheet) >= cos_q) & tall  # flat either way, with headroom
+
+    def floors(sign: int) -> tuple[np.ndarray, np.ndarray]:
+        """Floors under winding ``sign`` (+1: normals point into free space), and
+        surfaces facing down under a proper ceiling (locally inverted floors)."""
+        top, bottom = (n_max, n_min) if sign > 0 else (-n_min, -n_max)
+        up_only = ((top >= cos_q) | (sheet >= cos_q)) & (bottom >= -tilt_q)
+        down_only = (bottom <= -cos_q) & (top <= tilt_q)
+        # A ceiling: the surface above faces down only (an up face there means a solid).
+        down = ((bottom < -tilt_q) | (sheet > tilt_q)) & (top <= tilt_q)
+        ceiling = np.r_[False, down[:-1]] & ~first
+        return tall & up_only & (ceiling | first), tall & down_only & ceiling
+
+    def score(mask: np.ndarray) -> int:
+        """Cells of ``mask``, a surface under a ceiling counting twice a surface open above."""
+        return 2 * int((mask & ~first).sum()) + int((mask & first).sum())
+
+    # Winding by vote: the sign whose floors (flat, up-facing, with headroom, and below a
+    # down-facing ceiling or nothing) cover more cells, floors under a ceiling counting double:
+    # a closed outward-wound house wins with +1 by its floors and roofs, a scanned single-sided
+    # interior (floor up, ceiling down, nothing closed) with +1 by its floors under the ceiling
+    # against the ceiling's back seen from above; ties go to +1 (normals point into free space).
+    by_sign = {s: floors(s) for s in (1, -1)}
+    sign = 1 if score(by_sign[1][0]) >= score(by_sign[-1][0]) else -1
+    # Locally inverted floors (a flipped patch of a scan) count too; a consistently wound
+    # closed mesh shows this pattern only where coincident faces hide a solid, and the inside
+    # test below rejects those.
+    ok = by_sign[sign][0] | by_sign[sign][1]
+    oriented = not (config.winding == "ignore" or (config.winding == "auto" and 2 * score(ok) < score(loose)))
     if not oriented:
         ok = loose
     if config.require_ceiling:
         ok &= ~first
+    ys = (yq * QUANTUM).astype(np.float64)
     if oriented and inside is not None and ok.any():
         # Coincident faces reported once (wall top = ceiling bottom, wall bottom = floor top)
         # hide a solid from the vertical rays; horizontal rays find it.
         cand = np.flatnonzero(ok)
-        ok[cand[inside(ray[cand], y[cand], sign)]] = False
-    ray, y = ray[ok], y[ok]
+        ok[cand[inside(ray[cand], ys[cand], float(sign))]] = False
+    ray, ys = ray[ok], ys[ok]
     if len(ray) == 0:
         return np.full((1, h, w), np.nan, np.float32)
     # Rank from the bottom within each ray (hits are sorted by y descending).
@@ -240,7 +312,7 @@ def _walkable_heights(
     keep = rank < config.max_layers
     layers = int(rank[keep].max()) + 1
     heights = np.full((layers, h * w), np.nan, np.float32)
-    heights[rank[keep], ray[keep]] = y[keep]
+    heights[rank[keep], ray[keep]] = ys[keep]
     return heights.reshape(layers, h, w)
 
 
@@ -266,7 +338,8 @@ def _neighbour_layers(heights: np.ndarray, max_climb: float) -> np.ndarray:
         diff = np.where(np.isnan(diff), np.inf, diff)
         best = np.argmin(diff, axis=1) if layers > 1 else np.zeros(heights.shape, np.int64)
         dmin = np.take_along_axis(diff, best[:, None], axis=1)[:, 0]
-        out[d] = np.where(dmin <= max_climb + 1e-6, best, -1).astype(np.int8)
+        climb_ok = np.isfinite(dmin) & (_quanta(np.where(np.isfinite(dmin), dmin, 0.0)) <= _quanta(max_climb))
+        out[d] = np.where(climb_ok, best, -1).astype(np.int8)
     return out
 
 
@@ -386,14 +459,15 @@ class NavigabilityModel:
         zs = lo[2] + (np.arange(h) + 0.5) * cs
         scene = raycasting_scene(mesh, nthreads=nthreads)
         normals = mesh.face_normals()
-        ray, y, ny = _cast_hits(scene, normals, xs, zs, hi[1] + 1.0, nthreads)
+        double = double_sided_faces(mesh)
+        ray, y, ny, prim = _cast_hits(scene, normals, xs, zs, hi[1] + 1.0, nthreads)
 
         def inside(rid: np.ndarray, yy: np.ndarray, sign: float) -> np.ndarray:
             px, pz = xs[rid % w].astype(np.float32), zs[rid // w].astype(np.float32)
             lifts = tuple(f * config.agent_height for f in _INSIDE_LIFTS)
-            return _inside_solid(scene, normals, sign, px, yy.astype(np.float32), pz, lifts, nthreads)
+            return _inside_solid(scene, normals, double, sign, px, yy.astype(np.float32), pz, lifts, nthreads)
 
-        heights = _walkable_heights(ray, y, ny, (h, w), config, inside)
+        heights = _walkable_heights(ray, y, ny, (h, w), config, inside, double[prim])
         nbr = _neighbour_layers(heights, config.max_climb)
         bdist = _boundary_distance(heights, nbr, cs)
         nav = np.nan_to_num(bdist, nan=-1.0) >= config.agent_radius - 1e-6

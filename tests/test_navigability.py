@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -189,9 +188,7 @@ def test_hospital_two_levels(shared_data) -> None:
     if not path.is_file():
         pytest.skip(f"missing {path}")
     mesh = import_mesh_file(path, up_axis="z")
-    t0 = time.perf_counter()
-    nav = NavigabilityModel.build(mesh, NavConfig(require_ceiling=True))
-    assert time.perf_counter() - t0 < 60.0
+    nav = NavigabilityModel.build(mesh, NavConfig(require_ceiling=True))  # timing: benchmarks/bench_foundation.py
     h = nav.heights[nav.navigable]
     counts, edges = np.histogram(h, bins=np.arange(-3.5, 7.0, 0.5))
     big = edges[:-1][counts > 0.1 * len(h)]  # levels holding > 10 % of the navigable area
@@ -244,3 +241,143 @@ def test_house_walls_block_on_both_levels() -> None:
     # Inside the level-1 bathroom / office wall (x ~ 4.26): no walkable floor.
     inside = np.array([[4.26, 3.0, 1.0], [4.26, 3.0, 2.0], [4.61, 0.0, 1.0]])
     assert np.isnan(nav.snap(inside)).all() and not nav.is_navigable(inside).any()
+
+
+# ----------------------------------------------------------------------------- real-mesh winding
+
+
+def _quad(b: MeshBuilder, corners, category: str, flip: bool = False) -> None:
+    """One single-sided quad; ``corners`` counter-clockwise seen from the side it faces."""
+    faces = np.array([[0, 1, 2], [0, 2, 3]])
+    b.add_triangles(np.array(corners, float), faces[:, ::-1] if flip else faces, category, GREY)
+
+
+def _scan_room(b: MeshBuilder, x0: float, x1: float, y: float, z0: float, z1: float, height: float = 2.5,
+               flip=lambda i, j: False, cell: float = 1.0) -> None:
+    """A scanned interior as real MP3D / HM3D meshes are built: single-sided surfaces facing
+    into the room (floor up, ceiling down, walls inward), nothing closed. The floor and the
+    ceiling are tiled in ``cell`` m quads; ``flip(i, j)`` inverts floor tile (i, j)."""
+    top = y + height
+    for i, xa in enumerate(np.arange(x0, x1 - 1e-9, cell)):
+        for j, za in enumerate(np.arange(z0, z1 - 1e-9, cell)):
+            xb, zb = min(xa + cell, x1), min(za + cell, z1)
+            _quad(b, [(xa, y, za), (xa, y, zb), (xb, y, zb), (xb, y, za)], "floor", flip(i, j))
+            _quad(b, [(xa, top, za), (xb, top, za), (xb, top, zb), (xa, top, zb)], "ceiling")
+    _quad(b, [(x0, y, z0), (x1, y, z0), (x1, top, z0), (x0, top, z0)], "wall")  # z = z0, faces +z
+    _quad(b, [(x0, y, z1), (x0, top, z1), (x1, top, z1), (x1, y, z1)], "wall")  # faces -z
+    _quad(b, [(x0, y, z0), (x0, top, z0), (x0, top, z1), (x0, y, z1)], "wall")  # faces +x
+    _quad(b, [(x1, y, z0), (x1, y, z1), (x1, top, z1), (x1, top, z0)], "wall")  # faces -x
+
+
+def _interior_checks(nav: NavigabilityModel, y: float, size: float = 6.0, ceiling: float = 2.5) -> None:
+    """The interior [0, size]^2 at height ``y`` is navigable up to the radius margin; nothing
+    is walkable on the ceiling."""
+    inner = (size - 2 * CFG.agent_radius) ** 2
+    area = float(nav.navigable.sum()) * CFG.cell_size ** 2
+    assert inner - 0.5 <= area <= inner + 0.1
+    pts = np.array([[3.0, y, 3.0], [0.5, y, 0.5], [5.5, y, 5.0], [0.05, y, 3.0]])
+    assert nav.is_navigable(pts).tolist() == [True, True, True, False]
+    assert np.allclose(nav.snap(pts[:3])[:, 1], y, atol=1e-4)
+    assert np.isnan(nav.snap(np.array([[3.0, y + ceiling, 3.0]]), max_vertical=0.1)).all()
+
+
+@pytest.mark.parametrize("require_ceiling", [True, False])
+def test_single_sided_scan_interior(require_ceiling: bool) -> None:
+    """Regression: a single-sided floor under a single-sided ceiling gave 0 m^2 navigable
+    (the global winding came from the first hit from above, the ceiling's back)."""
+    b = MeshBuilder()
+    _scan_room(b, 0.0, 6.0, 0.0, 0.0, 6.0)
+    _interior_checks(NavigabilityModel.build(b.build(), NavConfig(require_ceiling=require_ceiling)), 0.0)
+
+
+def test_single_sided_scan_inverted_and_two_storeys() -> None:
+    """The same scan with every face inverted (collision meshes often are), and a two-storey
+    scan (a second interior 3 m up, its floor 0.3 m above the lower ceiling)."""
+    b = MeshBuilder()
+    _scan_room(b, 0.0, 6.0, 0.0, 0.0, 6.0, flip=lambda i, j: True)
+    mesh = b.build()
+    mesh.faces = mesh.faces[:, ::-1].copy()  # walls and ceiling too
+    _interior_checks(NavigabilityModel.build(mesh, NavConfig(require_ceiling=True)), 0.0)
+    b = MeshBuilder()
+    _scan_room(b, 0.0, 6.0, 0.0, 0.0, 6.0, height=2.7)
+    _scan_room(b, 0.0, 6.0, 3.0, 0.0, 6.0)
+    nav = NavigabilityModel.build(b.build(), NavConfig(require_ceiling=True))
+    both = np.array([[3.0, 0.0, 3.0], [3.0, 3.0, 3.0], [0.5, 3.0, 5.5]])
+    assert nav.is_navigable(both).all() and np.allclose(nav.snap(both)[:, 1], both[:, 1], atol=1e-4)
+    inner = (6.0 - 2 * CFG.agent_radius) ** 2
+    assert 2 * (inner - 0.5) <= float(nav.navigable.sum()) * CFG.cell_size ** 2 <= 2 * inner + 0.2
+
+
+def test_mixed_winding_scan() -> None:
+    """A scan whose floor tiles are partly inverted (a checkerboard third of them): the
+    inverted tiles stay walkable, and the interior stays one component."""
+    b = MeshBuilder()
+    _scan_room(b, 0.0, 6.0, 0.0, 0.0, 6.0, flip=lambda i, j: (i + 2 * j) % 3 == 0)
+    nav = NavigabilityModel.build(b.build(), NavConfig(require_ceiling=True))
+    _interior_checks(nav, 0.0)
+    grid = np.array([[x, 0.0, z] for x in np.arange(0.5, 6.0, 1.0) for z in np.arange(0.5, 6.0, 1.0)])
+    assert nav.is_navigable(grid).all() and len(set(nav.components(grid).tolist())) == 1
+
+
+@pytest.mark.parametrize("inverted_first", [False, True])
+def test_double_sided_planes(inverted_first: bool) -> None:
+    """Zero-thickness double-sided surfaces (each plane twice, once per side; Embree reports
+    one of two coincident faces, so either copy may be the one seen), with require_ceiling
+    (the default params): the floor is navigable, the ceiling is not."""
+    b = MeshBuilder()
+    _scan_room(b, 0.0, 6.0, 0.0, 0.0, 6.0)
+    _scan_room(b, 0.0, 6.0, 0.0, 0.0, 6.0)
+    mesh = b.build()
+    half = len(mesh.faces) // 2
+    inv = slice(0, half) if inverted_first else slice(half, None)
+    mesh.faces[inv] = mesh.faces[inv, ::-1]  # this copy faces the other way
+    _interior_checks(NavigabilityModel.build(mesh, NavConfig(require_ceiling=True)), 0.0)
+
+
+# ----------------------------------------------------------------------------- collision distances
+
+EAST = 3 * math.pi / 2  # heading of +x (clockwise from +z)
+
+
+@pytest.mark.parametrize("connector", ["stairs", "ramp"])
+def test_first_collision_distance_climbs(connector: str) -> None:
+    """Stairs (0.17 m risers) and a ramp pass: 3 m east from the lower floor, and onto the
+    platform from halfway up, are never stopped; walking back west down them neither."""
+    nav = _two_levels(connector)
+    top = {"stairs": 1.7, "ramp": 0.6}[connector]
+    assert math.isinf(nav.first_collision_distance(np.array([1.5, 0.0, 2.0]), np.array([EAST]))[0])
+    mid = nav.snap(np.array([3.6, top / 2, 2.0]))
+    assert nav.is_navigable(mid)
+    d = nav.first_collision_distance(mid, np.array([EAST, math.pi / 2]))
+    assert np.isinf(d).all()
+
+
+def test_first_collision_distance_high_step() -> None:
+    """A 0.35 m step (over max_climb) stops the agent at the step, less the radius."""
+    nav = _two_levels("step")
+    d = nav.first_collision_distance(np.array([4.0, 0.0, 2.0]), np.array([EAST, math.pi / 2]))
+    assert d[0] == pytest.approx(5.0 - CFG.agent_radius - 4.0, abs=CFG.cell_size)
+    assert math.isinf(d[1])  # 3 m of free floor west
+    # From the platform toward the drop: stopped at its edge.
+    d = nav.first_collision_distance(np.array([6.0, 0.35, 2.0]), np.array([math.pi / 2]))
+    assert d[0] == pytest.approx(6.0 - 5.0 - CFG.agent_radius, abs=CFG.cell_size)
+
+
+def test_first_collision_distance_upper_floor() -> None:
+    """Origin on the upper storey of a two-storey mesh: distances come from that level's walls
+    (a partition at x = 3 upstairs only), not from the open ground floor below."""
+    b = MeshBuilder()
+    _room(b, ceiling=2.8)
+    b.add_box((-0.2, 2.8, -0.2), (6.2, 3.0, 6.2), "floor", GREY)  # upper slab, top y = 3
+    b.add_box((-0.2, 5.5, -0.2), (6.2, 5.6, 6.2), "ceiling", GREY)
+    for lo, hi in (((-0.2, -0.2), (0.0, 6.2)), ((6.0, -0.2), (6.2, 6.2)), ((0.0, -0.2), (6.0, 0.0)), ((0.0, 6.0), (6.0, 6.2))):
+        b.add_box((lo[0], 3.0, lo[1]), (hi[0], 5.5, hi[1]), "wall", GREY)
+    b.add_box((3.0, 3.0, 0.0), (3.1, 5.5, 4.0), "wall", GREY)
+    nav = NavigabilityModel.build(b.build(), NavConfig(require_ceiling=True))
+    east, north = np.array([EAST]), np.array([0.0])
+    assert nav.first_collision_distance(np.array([1.5, 3.0, 2.0]), east)[0] == pytest.approx(
+        3.0 - CFG.agent_radius - 1.5, abs=CFG.cell_size)  # the upstairs partition
+    assert math.isinf(nav.first_collision_distance(np.array([1.5, 0.0, 2.0]), east)[0])  # none downstairs
+    up = nav.first_collision_distance(np.array([1.5, 3.0, 4.5]), north)[0]
+    assert up == pytest.approx(6.0 - CFG.agent_radius - 4.5, abs=CFG.cell_size)
+    assert nav.first_collision_distance(np.array([1.5, 0.0, 4.5]), north)[0] == pytest.approx(up, abs=1e-9)
