@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -68,11 +67,10 @@ def test_labels_aligned_and_present() -> None:
     assert meta["levels"][0] == 0.0
 
 
-def test_scale_speed_and_footprint() -> None:
+def test_scale_and_footprint() -> None:
+    """Size and footprint of six houses (generation speed is benchmarks/bench_foundation.py's)."""
     for seed in range(6):
-        t0 = time.perf_counter()
         mesh, meta = generate_house(seed, CFG)
-        assert time.perf_counter() - t0 < 1.0
         assert 1000 <= meta["num_triangles"] <= 50000
         lo, hi = mesh.bounds()
         assert lo[0] >= 0 and lo[2] >= 0 and hi[0] <= 20 and hi[2] <= 20
