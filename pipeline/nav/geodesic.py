@@ -10,7 +10,7 @@ with their connected neighbours, so a staircase costs its slope length (as on a 
 rather than treads plus risers. The largest angle between neighbouring move directions is
 18.4 deg, so a straight line on open floor is at most ``1/cos(9.2 deg) - 1 = 1.3 %`` long.
 
-:class:`GeodesicField` is a distance field *to* one goal (one Dijkstra, reverse edges):
+:class:`GeodesicField` is a distance field to one goal (one Dijkstra; the graph is symmetric):
 
 * seeds: the goal's navigable cells within ``SEED_WINDOW`` cells that it sees in a straight
   line, at their exact 3-D distance from the goal;
@@ -94,7 +94,9 @@ def _graph32(nav: NavigabilityModel):
     src_h = smooth[lay, r, c]
     src_ids = (lay * h + r) * w + c
     srcs, dsts, wts = [], [], []
-    for dr, dc in OFFSETS:
+    # Walk one of each pair of opposite moves; the reverse move crosses the same cells (the
+    # height-step test is symmetric), so it gets the reversed edge.
+    for dr, dc in OFFSETS[(OFFSETS[:, 0] > 0) | ((OFFSETS[:, 0] == 0) & (OFFSETS[:, 1] > 0))]:
         r2, c2 = r + dr, c + dc
         on = (r2 >= 0) & (r2 < h) & (c2 >= 0) & (c2 < w)
         if not on.any():
@@ -111,10 +113,12 @@ def _graph32(nav: NavigabilityModel):
         dsts.append(dst[ok])
         wts.append(np.sqrt(length**2 + dy[ok] ** 2))
     n = nav.heights.size
-    src = np.concatenate(srcs) if srcs else np.zeros(0, np.int64)
-    dst = np.concatenate(dsts) if dsts else np.zeros(0, np.int64)
-    wt = np.concatenate(wts) if wts else np.zeros(0)
-    graph = coo_matrix((np.maximum(wt, 1e-9), (src, dst)), shape=(n, n)).tocsr()
+    fwd_src = np.concatenate(srcs) if srcs else np.zeros(0, np.int64)
+    fwd_dst = np.concatenate(dsts) if dsts else np.zeros(0, np.int64)
+    fwd_wt = np.concatenate(wts) if wts else np.zeros(0)
+    src, dst, wt = np.r_[fwd_src, fwd_dst], np.r_[fwd_dst, fwd_src], np.r_[fwd_wt, fwd_wt]
+    # One spare node (index n, no edges) for the goal's seeds: see GeodesicField.
+    graph = coo_matrix((np.maximum(wt, 1e-9), (src, dst)), shape=(n + 1, n + 1)).tocsr()
     nav._geodesic32 = graph
     return graph
 
@@ -145,7 +149,7 @@ class GeodesicField:
     """Walking distance (m) from any point to one goal over ``nav``'s navigable surfaces."""
 
     def __init__(self, nav: NavigabilityModel, goal: np.ndarray) -> None:
-        from scipy.sparse import coo_matrix, vstack, hstack
+        from scipy.sparse import csr_matrix
         from scipy.sparse.csgraph import dijkstra
 
         self.nav = nav
@@ -170,10 +174,15 @@ class GeodesicField:
         self._seeds = set(ids.tolist()) if self.goal_navigable else set()
         if len(ids):
             seed_d = np.linalg.norm(cand - g, axis=1)
-            # Distances TO the goal: Dijkstra from a super node over the reversed graph.
-            rev = _graph32(nav).T.tocsr()
-            extra = coo_matrix((np.maximum(seed_d, 1e-12), (np.zeros(len(ids), np.int64), ids)), shape=(1, n))
-            full = vstack([hstack([rev, coo_matrix((n, 1))]), hstack([extra, coo_matrix((1, 1))])]).tocsr()
+            # The graph is symmetric, so distances from the goal are distances to it. The spare
+            # last node gets edges to the seeds (its CSR row is the last, so they append).
+            g = _graph32(nav)
+            order = np.argsort(ids)
+            indptr = g.indptr.copy()
+            indptr[-1] = g.nnz + len(ids)
+            full = csr_matrix(
+                (np.r_[g.data, np.maximum(seed_d[order], 1e-12)], np.r_[g.indices, ids[order]], indptr), shape=g.shape
+            )
             self.dist = dijkstra(full, directed=True, indices=n, return_predecessors=False)[:n]
 
     def distance(self, points: np.ndarray) -> np.ndarray:
