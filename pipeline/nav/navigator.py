@@ -1,0 +1,311 @@
+"""The MLLM navigator loop for one episode: observe, GraphUpdate, prompt, decide, walk the graph.
+
+Per high-level step (paper Algorithm 1 and "MLLM-Based Planner"):
+
+1. **Observe** the 12-view panorama at the agent's pose: depth only when GraphUpdate will predict
+   (the current node is unvisited and the source reads depth), RGB only when the policy looks at
+   images (``policy.needs_images``, default True), and the ORACLE semantics for the options.
+2. **GraphUpdate** (:meth:`TopoGraph.update`): at an unvisited node the waypoint source predicts
+   world waypoints that the merging module folds into the graph; at a visited node its stored
+   neighbours are reused.
+3. **Options**: the current node's graph neighbours, ordered front first (by absolute relative
+   angle), each with its direction (front/right/back/left: which of views 0/3/6/9 is nearest its
+   relative angle), distance, visited flag and ORACLE labels (object categories in a window of
+   the view that looks most directly at it, above its floor point) and room type. The four views
+   get the option ids drawn (:func:`draw_option_ids`); each option node keeps the view it was
+   seen in as its image (History / Supplementary Info).
+4. **Prompt** (:func:`pipeline.nav.prompt.build_prompt`) and **decide** (``policy.decide``). The
+   action may be any allowed target of the prompt (an option, a Supplementary place, a visited
+   TopoGraph place); an id outside them (a policy bug) is logged as ``fallback: id_not_offered``
+   and replaced by the first unvisited option, else STOP.
+5. **Walk** the shortest path over the graph edges (:meth:`TopoGraph.path`), each edge with the
+   turn-then-move controller (:func:`pipeline.nav.controller.go_to`); every low-level position is
+   recorded by the env. When a leg does not reach its node (blocked), walking stops there; an
+   unvisited target is moved to where the agent stands (it explores from its real position), a
+   visited one keeps its place. The agent's node becomes the last node it walked to.
+
+Budgets: ``max_decisions`` high-level steps and the env's 500 low-level steps. After the last
+decision without STOP the agent calls STOP where it is (as AO-Planner does at its last step), so
+the ``official`` protocol can score it; ``extra["stop_reason"]`` says which ("policy",
+``"max_decisions"``, ``"budget"``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+from pipeline import conventions as cv
+from pipeline.nav.camera import Pose, best_view, project, view_camera
+from pipeline.nav.controller import go_to
+from pipeline.nav.env import EpisodeResult, NavEnv, Observation
+from pipeline.nav.prompt import (
+    DIRECTION_VIEWS, ActionOption, NavigatorState, PromptConfig, PromptSwitches, build_prompt, direction_of,
+    draw_ids,
+)
+from pipeline.nav.topograph import MergeConfig, TopoGraph
+from pipeline.nav.waypoint_sources import SourceConfig
+
+#: categories that are structure, not landmarks (never reported as option labels)
+STRUCTURE = frozenset({"wall", "floor", "ceiling", "threshold"})
+
+
+@dataclasses.dataclass(frozen=True)
+class NavigatorConfig:
+    """Loop settings (``nav`` params keys of the same names)."""
+
+    max_decisions: int = 15
+    merge_node: float = 0.5
+    merge_waypoints: float = 0.5
+    max_leg_actions: int = 80
+    label_min_pixels: int = 8
+
+    def validate(self) -> None:
+        if self.max_decisions < 1:
+            raise ValueError(f"max_decisions must be >= 1, got {self.max_decisions}")
+        if self.max_leg_actions < 1:
+            raise ValueError(f"max_leg_actions must be >= 1, got {self.max_leg_actions}")
+        MergeConfig(self.merge_node, self.merge_waypoints).validate()
+
+
+def navigator_settings(nav_section: dict[str, Any]) -> tuple[NavigatorConfig, SourceConfig, PromptSwitches, PromptConfig]:
+    """This module's records from the shared ``nav`` params section (other keys belong to the policies).
+
+    ``visit_info``, ``topo_graph``, ``supplementary`` -> :class:`PromptSwitches`; ``detail``,
+    ``jpeg_quality``, ``max_history_images``, ``max_supplementary_images`` -> :class:`PromptConfig`;
+    the waypoint-source keys -> :class:`SourceConfig`; the rest of this module's keys ->
+    :class:`NavigatorConfig`. Each is validated by :func:`pipeline.params.build`.
+    """
+    from pipeline.params import build  # noqa: PLC0415
+
+    def pick(cls: type) -> Any:
+        names = {f.name for f in dataclasses.fields(cls)}
+        return build(cls, {k: v for k, v in nav_section.items() if k in names}, "nav")
+
+    return pick(NavigatorConfig), pick(SourceConfig), pick(PromptSwitches), pick(PromptConfig)
+
+
+# ------------------------------------------------------------------ options, labels, drawing
+
+def _signed(angle: float) -> float:
+    return float(math.remainder(angle, 2.0 * math.pi))
+
+
+def option_labels(obs: Observation, point: np.ndarray, categories: list[str], min_pixels: int,
+                  hfov: float) -> list[str]:
+    """ORACLE: object categories around a floor point in the view that looks most directly at it.
+
+    The view is chosen by bearing (the point raised to camera height, so near points count too);
+    the window is +-1/5 of the image width around the point's column, from the top half down to
+    just below its floor pixel (the whole lower image when the floor point is below the view).
+    """
+    if obs.category is None:
+        return []
+    cams = obs.cameras
+    cam_h = float(cams[0].position[1] - obs.pose.position[1])
+    raised = np.asarray(point, np.float64).reshape(3) + np.array([0.0, cam_h, 0.0])
+    w, h = cams[0].width, cams[0].height
+    k = best_view(raised, obs.pose, w, h, hfov, cam_h)
+    if k < 0:
+        return []
+    uv, depth, ok = project(np.asarray(point, np.float64).reshape(1, 3), cams[k])
+    u = float(project(raised[None], cams[k])[0][0, 0])
+    v_bottom = float(uv[0, 1]) + h / 10.0 if ok[0] else float(h)
+    u0, u1 = int(max(0, u - w / 5.0)), int(min(w, u + w / 5.0 + 1))
+    v0, v1 = int(h / 4.0), int(min(h, max(v_bottom, h / 4.0 + 1)))
+    c = obs.category[k, v0:v1, u0:u1].ravel()
+    c = c[c >= 0].astype(np.int64)
+    counts = np.bincount(c, minlength=len(categories)) if c.size else np.zeros(len(categories), np.int64)
+    order = np.argsort(-counts, kind="stable")
+    return [categories[i] for i in order
+            if i < len(categories) and counts[i] >= min_pixels and categories[i] not in STRUCTURE]
+
+
+def draw_option_ids(image: np.ndarray, points: np.ndarray, ids: list[int], pose: Pose, view: int,
+                    hfov: float, camera_height: float) -> np.ndarray:
+    """A prompt view (0/3/6/9) with the option ids drawn at their projected floor points.
+
+    Points behind the camera or beside the view are skipped; a point in front and within the
+    view's columns but below its bottom edge (closer than the camera sees the floor) is drawn on
+    the bottom edge, so near options stay visible.
+    """
+    h, w = image.shape[:2]
+    if not len(ids):
+        return image.copy()
+    cam = view_camera(view, pose, w, h, hfov, camera_height)
+    uv, depth, ok = project(points, cam)
+    uv = uv.copy()
+    below = (depth > 0.05) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= h)
+    uv[below, 1] = h - 1 - max(3, h // 45) - 1
+    return draw_ids(image, uv, (ok & (depth > 0.05)) | below, ids)
+
+
+def build_options(graph: TopoGraph, current: int, obs: Observation, scene: Any, min_pixels: int,
+                  hfov: float) -> list[ActionOption]:
+    """The current node's neighbours as :class:`ActionOption` records, front first."""
+    pose = obs.pose
+    foot = np.asarray(pose.position, np.float64)
+    out = []
+    for nid in graph.neighbours(current):
+        p = graph.position(nid)
+        rel, dist = cv.world_to_polar(foot[[0, 2]], pose.heading, p[[0, 2]])
+        room = scene.room_info(p) if hasattr(scene, "room_info") else None
+        out.append(ActionOption(
+            node_id=nid, direction=direction_of(float(rel)), relative_angle=float(rel), distance=float(dist),
+            visited=graph.nodes[nid].visited,
+            labels=option_labels(obs, p, list(scene.categories), min_pixels, hfov),
+            room=None if room is None else room.get("type"),
+        ))
+    out.sort(key=lambda o: (abs(_signed(o.relative_angle)), o.node_id))
+    return out
+
+
+def prompt_views(obs: Observation, graph: TopoGraph, options: list[ActionOption], hfov: float,
+                 camera_height: float) -> dict[str, np.ndarray]:
+    """front/right/back/left RGB views (panorama views 0/3/6/9) with every option id drawn."""
+    if obs.rgb is None:
+        return {}
+    ids = [o.node_id for o in options]
+    pts = np.stack([graph.position(i) for i in ids]) if ids else np.zeros((0, 3))
+    return {d: draw_option_ids(obs.rgb[k], pts, ids, obs.pose, k, hfov, camera_height)
+            for d, k in DIRECTION_VIEWS.items()}
+
+
+# ------------------------------------------------------------------ the loop
+
+def _fallback_target(options: list[ActionOption]) -> int | str:
+    for o in options:
+        if not o.visited:
+            return o.node_id
+    return options[0].node_id if options else "stop"
+
+
+def _walk(env: NavEnv, graph: TopoGraph, path: list[int], max_leg_actions: int) -> tuple[int, list[dict]]:
+    """Walk a node path leg by leg; returns the node the agent ends at and the leg records."""
+    legs = []
+    at = path[0]
+    for nid in path[1:]:
+        if env.done:
+            break
+        res = go_to(env, graph.position(nid), max_actions=max_leg_actions)
+        legs.append({"to": nid, "reached": bool(res.reached), "reason": res.reason, "actions": len(res.actions),
+                     "final_distance": float(res.final_distance)})
+        if res.reached:
+            at = nid
+            continue
+        if not graph.nodes[nid].visited and res.actions:
+            graph.nodes[nid].position = env.position  # explore from where the agent really is
+            at = nid
+        break
+    return at, legs
+
+
+def run_navigator_episode(
+    env: NavEnv,
+    episode: Any,
+    policy: Any,
+    waypoint_source: Any,
+    config: NavigatorConfig = NavigatorConfig(),
+    switches: PromptSwitches = PromptSwitches(),
+    log: Callable[[dict], None] | None = None,
+    prompt_config: PromptConfig = PromptConfig(),
+) -> tuple[EpisodeResult, list[dict]]:
+    """Run one episode (see the module docstring); returns the env's result and the per-step log.
+
+    ``episode`` needs ``episode_id``, ``instruction``, ``start_position``, ``start_heading``;
+    ``waypoint_source`` is one of :mod:`pipeline.nav.waypoint_sources`; ``log`` is called with
+    each step record as it is made.
+    """
+    env.reset(np.asarray(episode.start_position, np.float64), float(episode.start_heading))
+    scene = env.scene
+    emb = env.embodiment
+    graph = TopoGraph(env.position, MergeConfig(config.merge_node, config.merge_waypoints))
+    current, trajectory = 0, [0]
+    needs_images = bool(getattr(policy, "needs_images", True))
+    records: list[dict] = []
+    stop_reason = "max_decisions"
+    for step in range(config.max_decisions):
+        if env.done:
+            stop_reason = "budget"
+            break
+        tm = {k: 0.0 for k in ("render", "obstacle_map", "prediction", "prompt", "policy", "walking")}
+        predict = graph.needs_waypoints(current)
+        t0 = time.perf_counter()
+        obs = env.observe(rgb=needs_images, semantics=True,
+                          depth=predict and bool(getattr(waypoint_source, "needs_depth", True)))
+        tm["render"] = time.perf_counter() - t0
+        n_waypoints = None
+        if predict:
+            out = waypoint_source.predict(obs.depth, obs.pose, env.nav, scene.scene_id)
+            tm["obstacle_map"] = out.timings.get("obstacle_map", 0.0)
+            tm["prediction"] = out.timings.get("prediction", 0.0)
+            n_waypoints = len(out.waypoints)
+            graph.update(current, out.waypoints)
+        else:
+            graph.update(current, None)
+
+        t0 = time.perf_counter()
+        options = build_options(graph, current, obs, scene, config.label_min_pixels, emb.hfov)
+        views = prompt_views(obs, graph, options, emb.hfov, emb.camera_height)
+        for o in options:
+            if o.direction in views:
+                graph.nodes[o.node_id].image = views[o.direction]
+        cur_room = scene.room_info(obs.pose.position) if hasattr(scene, "room_info") else None
+        view_labels = {d: [c for c in obs.labels_in_view(k, list(scene.categories), config.label_min_pixels)
+                           if c not in STRUCTURE]
+                       for d, k in DIRECTION_VIEWS.items()} if obs.category is not None else {}
+        state = NavigatorState(str(episode.instruction), step, current, list(trajectory), graph, options, views,
+                               view_labels, None if cur_room is None else cur_room.get("type"))
+        prompt = build_prompt(state, switches, prompt_config)
+        state.targets = prompt.allowed_ids
+        tm["prompt"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        decision = policy.decide(state, prompt)
+        tm["policy"] = time.perf_counter() - t0
+        action, fallback = decision.action, decision.fallback
+        if action != "stop" and action not in prompt.allowed_ids:
+            action, fallback = _fallback_target(options), "id_not_offered"
+
+        rec: dict[str, Any] = {
+            "step": step, "current": current, "position": env.position.tolist(), "heading": env.heading,
+            "num_waypoints": n_waypoints, "num_nodes": len(graph.nodes),
+            "options": [{"id": o.node_id, "direction": o.direction, "angle_deg": math.degrees(o.relative_angle),
+                         "distance": o.distance, "visited": o.visited, "labels": o.labels, "room": o.room}
+                        for o in options],
+            "allowed": list(prompt.allowed_actions), "action": action, "thought": decision.thought,
+            "raw": decision.raw, "fallback": fallback, "usage": dict(decision.usage), "prompt_key": prompt.cache_key(),
+            "prompt_text": prompt.text, "images": prompt.num_images,
+        }
+        if action == "stop":
+            stop_reason = "policy"
+            rec.update(path=[], legs=[], timings=tm, low_level_steps=env.steps)
+            records.append(rec)
+            if log:
+                log(rec)
+            break
+        t0 = time.perf_counter()
+        path = graph.path(current, int(action))
+        legs: list[dict] = []
+        if path:
+            end, legs = _walk(env, graph, path, config.max_leg_actions)
+            visited_path = path[1:path.index(end) + 1] if end in path else []
+            trajectory.extend(visited_path)
+            current = end
+        tm["walking"] = time.perf_counter() - t0
+        rec.update(path=path, legs=legs, timings=tm, low_level_steps=env.steps, arrived=current)
+        records.append(rec)
+        if log:
+            log(rec)
+    if not env.done:
+        env.step("stop")
+    elif stop_reason != "policy":
+        stop_reason = "budget"
+    result = env.result(str(episode.episode_id), agent=getattr(policy, "name", type(policy).__name__),
+                        waypoint_source=getattr(waypoint_source, "name", ""), decisions=len(records),
+                        stop_reason=stop_reason, trajectory_nodes=list(trajectory), graph_nodes=len(graph.nodes))
+    return result, records
