@@ -140,3 +140,14 @@ export:
   variant: obstacle_gradient
   parity_nodes: 64
   config: {example_batch: 2, max_batch: 4096, parity_batches: [1, 7], atol: 1.0e-4}
+
+nav_env:                    # shared by every stage that runs navigation episodes (VLN-CE settings)
+  max_steps: 500            # low-level actions per episode, STOP included
+  success_distance: 3.0     # m: SR / OSR / nDTW threshold
+
+nav_reference:              # reference agents on the generated episodes (framing numbers)
+  split: val_unseen
+  agents: [oracle, random_waypoint, forward_only]
+  max_episodes: 100         # seeded sample of the split (0 = all); 100 episodes ~ +-10 SR points
+  figures: 3                # top-down trajectory figures of the first N sampled episodes, per agent
+  n_boot: 2000              # bootstrap resamples of scenes per 95 % CI
