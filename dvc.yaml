@@ -213,6 +213,37 @@ stages:
       - reports/export.json:
           cache: false
 
+  nav_reference:
+    cmd: python -m pipeline.stages.nav_reference
+    deps:
+      - pipeline/stages/nav_reference.py
+      - pipeline/stages/common.py
+      - pipeline/nav
+      - pipeline/metrics
+      - pipeline/viz/trajectory.py
+      - pipeline/viz/topdown.py
+      - pipeline/navigability.py
+      - pipeline/render.py
+      - pipeline/scenes
+      - pipeline/conventions.py
+      - pipeline/io.py
+      - pipeline/params.py
+      - data/episodes
+      - data/navigability
+      - data/scenes
+    params:
+      - seed
+      - embodiment
+      - nav_env
+      - nav_reference
+    outs:
+      - reports/figures/nav_reference
+      - reports/nav_reference_episodes.json:
+          cache: false
+    metrics:
+      - reports/nav_reference.json:
+          cache: false
+
 plots:
   - training_loss:
       template: linear
@@ -231,6 +262,7 @@ plots:
   - reports/figures/topdown
   - reports/figures/waypoints
   - reports/figures/predictions
+  - reports/figures/nav_reference
 
 artifacts:
   waypoint-predictor:

@@ -1,0 +1,230 @@
+"""Stage ``nav_reference``: reference agents on the generated episodes -> reports/nav_reference.json.
+
+Runs the reference agents of ``pipeline/nav/agents.py`` (oracle shortest-path follower, random
+waypoint walker, forward-only) in the continuous environment (``NavEnv`` over each scene's
+navigability model, ``embodiment`` and the shared ``nav_env`` budget) on the episodes of
+``data/episodes/<split>.json.gz`` (+ ``_gt``), scores every episode with the VLN-CE measures of
+``pipeline/metrics/nav.py`` under **both** success protocols (``official``: STOP and geodesic
+< 3 m; ``waypoint``: final geodesic <= 3 m) with the geodesic distance of
+``pipeline/nav/geodesic.GeodesicField``, and aggregates per agent with percentile-bootstrap 95 %
+CIs that resample scenes (episodes of one scene are not independent).
+
+Writes ``reports/nav_reference.json`` (DVC metrics: a few numbers per agent and protocol),
+``reports/nav_reference_episodes.json`` (per-episode detail and the full aggregates) and top-down
+figures of the first ``figures`` episodes per agent in ``reports/figures/nav_reference/``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import textwrap
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline.io import InputError, atomic_path, write_json
+from pipeline.metrics.nav import PROTOCOLS, aggregate, episode_metrics_all
+from pipeline.nav.agents import ForwardOnlyAgent, OracleAgent, RandomWaypointAgent
+from pipeline.nav.config import NavEnvConfig, nav_env_config
+from pipeline.nav.env import NavEnv
+from pipeline.nav.episodes import Episode, gt_path_for, read_episodes
+from pipeline.nav.geodesic import GeodesicField
+from pipeline.nav.loop import run_episode
+from pipeline.nav.scene import NavScene
+from pipeline.params import Embodiment, build, embodiment, section
+from pipeline.stages.common import derived_seed, global_seed, print_summary, progress, stage_params, timed
+
+EPISODES_DIR = Path("data/episodes")
+REPORT_PATH = Path("reports/nav_reference.json")
+DETAIL_PATH = Path("reports/nav_reference_episodes.json")
+FIGURES_DIR = Path("reports/figures/nav_reference")
+AGENTS = {
+    "oracle": OracleAgent,
+    "random_waypoint": RandomWaypointAgent,
+    "forward_only": ForwardOnlyAgent,
+}
+# Per-protocol numbers in the DVC metrics file; the rest are protocol-free.
+PROTOCOL_KEYS = ("success", "oracle_success", "spl", "sdtw")
+SHARED_KEYS = ("ne", "ndtw", "path_length", "steps", "collision_rate", "stop_called")
+
+
+@dataclasses.dataclass(frozen=True)
+class NavReferenceStage:
+    """params.yaml ``nav_reference``: which agents, on how many episodes of which split."""
+
+    split: str = "val_unseen"
+    agents: tuple[str, ...] = ("oracle", "random_waypoint", "forward_only")
+    max_episodes: int = 100  # a seeded sample of the split (0 = all episodes)
+    figures: int = 3  # top-down figures for the first N sampled episodes, per agent
+    n_boot: int = 2000  # bootstrap resamples (scenes) per CI
+
+    def validate(self) -> None:
+        bad = [a for a in self.agents if a not in AGENTS]
+        if bad or not self.agents:
+            raise ValueError(f"agents must be a non-empty subset of {sorted(AGENTS)}, got {list(self.agents)}")
+        if len(set(self.agents)) != len(self.agents):
+            raise ValueError(f"agents must not repeat, got {list(self.agents)}")
+        if self.max_episodes < 0 or self.figures < 0 or self.n_boot < 1:
+            raise ValueError("max_episodes and figures must be >= 0, n_boot >= 1")
+
+
+def select_episodes(episodes: list[Episode], max_episodes: int, seed: int) -> list[Episode]:
+    """A seeded sample of ``max_episodes`` episodes (all when 0 or enough), in file order."""
+    if max_episodes == 0 or len(episodes) <= max_episodes:
+        return list(episodes)
+    rng = np.random.default_rng(derived_seed(seed, "nav_reference", "sample"))
+    keep = np.sort(rng.choice(len(episodes), size=max_episodes, replace=False))
+    return [episodes[i] for i in keep]
+
+
+def _finite_or_none(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def episode_record(ep: Episode, agent: str, result: Any, metrics: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """Per-episode detail (JSON-safe: an infinite NE becomes null with ``ne_infinite: true``)."""
+    first = metrics[PROTOCOLS[0]]
+    shared = {k: _finite_or_none(first[k]) for k in ("ne", "oracle_ne", "start_distance", "path_length", "ndtw",
+                                                   "steps", "stop_called", "collisions", "collision_rate")}
+    return {
+        "episode_id": ep.episode_id,
+        "scene_id": ep.scene_id,
+        "agent": agent,
+        **shared,
+        "ne_infinite": not math.isfinite(first["ne"]),
+        **{p: {k: metrics[p][k] for k in PROTOCOL_KEYS} for p in metrics},
+        "final_position": [float(v) for v in result.positions[-1]],
+        "agent_info": {k: v for k, v in result.extra.items() if k != "agent"},
+    }
+
+
+def headline(agg: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The few DVC-metric numbers of one agent: per protocol SR/OSR/SPL/SDTW, then shared means."""
+    def trio(s: dict[str, float] | None) -> dict[str, float] | None:
+        return None if s is None else {"mean": s["mean"], "ci_low": s["ci_low"], "ci_high": s["ci_high"]}
+
+    first = agg[PROTOCOLS[0]]
+    out: dict[str, Any] = {p: {k: trio(agg[p][k]) for k in PROTOCOL_KEYS} for p in agg}
+    out.update({k: trio(first[k]) for k in SHARED_KEYS})
+    out["ne_infinite"] = first["ne_infinite"]
+    return out
+
+
+def _figure(nav_topdown: dict, ep: Episode, agent: str, result: Any, m: dict[str, Any], cfg: NavEnvConfig, folder: Path) -> None:
+    from pipeline.viz.trajectory import plot_episode
+
+    ne = "inf" if not math.isfinite(m["official"]["ne"]) else f"{m['official']['ne']:.2f} m"
+    nd = "n/a" if m["official"]["ndtw"] is None else f"{m['official']['ndtw']:.2f}"
+    caption = (f"{agent}: NE {ne}, nDTW {nd}, TL {m['official']['path_length']:.1f} m, "
+               f"{int(m['official']['steps'])} steps | SR official {m['official']['success']:.0f} "
+               f"(stop {'yes' if result.stop_called else 'no'}), waypoint {m['waypoint']['success']:.0f}")
+    title = f"{ep.scene_id} episode {ep.episode_id}\n" + textwrap.fill(ep.instruction, 90, max_lines=3, placeholder=" ...")
+    plot_episode(nav_topdown, folder / f"{agent}_{ep.episode_id}.png", result.positions, ep.start_position,
+                 ep.start_heading, ep.goal_position, ep.gt_locations, ep.reference_path, cfg.success_distance,
+                 title=title, caption=caption)
+
+
+def run(
+    episodes: list[Episode],
+    stage: NavReferenceStage,
+    body: Embodiment,
+    cfg: NavEnvConfig,
+    seed: int,
+    root: Path = Path("."),
+    figures_dir: Path | None = None,
+) -> tuple[dict[str, Any], list[dict[str, Any]], dict[str, int]]:
+    """Run every agent on every episode: (aggregates ``{agent: {protocol: ...}}``, records, step counts)."""
+    by_scene: dict[str, list[Episode]] = defaultdict(list)
+    for ep in episodes:
+        by_scene[ep.scene_id].append(ep)
+    agents = {name: AGENTS[name]() for name in stage.agents}
+    per_agent: dict[str, dict[str, list[dict[str, Any]]]] = {a: {p: [] for p in PROTOCOLS} for a in agents}
+    clusters: dict[str, list[str]] = {a: [] for a in agents}
+    records: list[dict[str, Any]] = []
+    steps_total = {a: 0 for a in agents}
+    figure_ids = {ep.episode_id for ep in episodes[: stage.figures]}
+    for scene_id in progress(sorted(by_scene), "nav_reference scenes", len(by_scene)):
+        try:
+            scene = NavScene.load(scene_id, root)
+        except (FileNotFoundError, OSError) as exc:
+            raise InputError(f"nav_reference: scene {scene_id!r} of the episodes cannot be loaded: {exc}") from exc
+        env = NavEnv(scene, body, max_steps=cfg.max_steps)
+        topdown = scene.nav.topdown() if figures_dir is not None and figure_ids else None
+        for ep in by_scene[scene_id]:
+            if ep.gt_locations is None:
+                raise InputError(f"nav_reference: episode {ep.episode_id} has no gt locations (nDTW needs them)")
+            field = GeodesicField(scene.nav, ep.goal_position)
+            for name, agent in agents.items():
+                rng = np.random.default_rng(derived_seed(seed, "nav_reference", name, ep.episode_id))
+                try:
+                    result = run_episode(env, ep, agent, rng)
+                except ValueError as exc:
+                    raise InputError(f"nav_reference: episode {ep.episode_id} (scene {scene_id}): {exc}") from exc
+                m = episode_metrics_all(result, field.distance, ep.gt_locations, PROTOCOLS, cfg.success_distance)
+                for p in PROTOCOLS:
+                    per_agent[name][p].append(m[p])
+                clusters[name].append(scene_id)
+                steps_total[name] += int(result.steps)
+                records.append(episode_record(ep, name, result, m))
+                if topdown is not None and ep.episode_id in figure_ids:
+                    _figure(topdown, ep, name, result, m, cfg, figures_dir)
+    boot_seed = derived_seed(seed, "nav_reference", "bootstrap")
+    aggs = {
+        a: {p: aggregate(per_agent[a][p], clusters=clusters[a], seed=boot_seed, n_boot=stage.n_boot) for p in PROTOCOLS}
+        for a in agents
+    }
+    return aggs, records, steps_total
+
+
+def main() -> None:
+    params = stage_params()
+    stage = build(NavReferenceStage, section(params, "nav_reference"), "nav_reference")
+    cfg = nav_env_config(params)
+    body = embodiment(params)
+    seed = global_seed(params)
+    path = EPISODES_DIR / f"{stage.split}.json.gz"
+    all_eps = read_episodes(path, gt_path_for(path))
+    if not all_eps:
+        raise InputError(f"{path}: no episodes")
+    episodes = select_episodes(all_eps, stage.max_episodes, seed)
+    with timed("nav_reference") as t:
+        with atomic_path(FIGURES_DIR) as fig_tmp:
+            fig_tmp.mkdir(parents=True)
+            aggs, records, steps = run(episodes, stage, body, cfg, seed, figures_dir=fig_tmp if stage.figures else None)
+    scenes = sorted({ep.scene_id for ep in episodes})
+    header = {
+        "split": stage.split,
+        "episodes": len(episodes),
+        "episodes_in_split": len(all_eps),
+        "scenes": len(scenes),
+        "embodiment": body.name,
+        "max_steps": cfg.max_steps,
+        "success_distance": cfg.success_distance,
+        "distance": "geodesic (GeodesicField over the navigability model)",
+        "protocols": {
+            "official": "success = STOP called and geodesic < 3 m; OSR d < 3 m",
+            "waypoint": "success = final geodesic <= 3 m, no STOP needed; OSR d <= 3 m",
+        },
+        "ci": f"95 % percentile bootstrap over scenes ({stage.n_boot} resamples)",
+    }
+    write_json(REPORT_PATH, {**header, "agents": {a: headline(aggs[a]) for a in aggs}})
+    write_json(DETAIL_PATH, {**header, "aggregate": aggs, "episodes_detail": records})
+    rows: dict[str, Any] = {"episodes": len(episodes), "scenes": len(scenes)}
+    for a in aggs:
+        o, w = aggs[a]["official"], aggs[a]["waypoint"]
+        nd = o["ndtw"]["mean"] if o["ndtw"] else float("nan")
+        rows[a] = (f"SR official {o['success']['mean']:.3f} / waypoint {w['success']['mean']:.3f}, "
+                   f"SPL {o['spl']['mean']:.3f}, nDTW {nd:.3f}, NE {o['ne']['mean'] if o['ne'] else float('inf'):.2f} m")
+    total_steps = sum(steps.values())
+    rows["low-level steps"] = total_steps
+    rows["seconds"] = t["seconds"]
+    print_summary("nav_reference", rows)
+
+
+if __name__ == "__main__":
+    main()
