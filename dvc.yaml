@@ -244,6 +244,54 @@ stages:
       - reports/nav_reference.json:
           cache: false
 
+  nav_eval:
+    cmd: python -m pipeline.stages.nav_eval
+    deps:
+      - pipeline/stages/nav_eval.py
+      - pipeline/stages/common.py
+      - pipeline/stages/train.py
+      - pipeline/nav
+      - pipeline/metrics
+      - pipeline/model
+      - pipeline/viz/trajectory.py
+      - pipeline/viz/topdown.py
+      - pipeline/predict.py
+      - pipeline/obstacle_map.py
+      - pipeline/navigability.py
+      - pipeline/render.py
+      - pipeline/scenes
+      - pipeline/conventions.py
+      - pipeline/io.py
+      - pipeline/params.py
+      - data/scenes
+      - data/navigability
+      - data/graphs
+      - data/episodes
+      - models/export
+      - models/depth/best.ckpt
+      - reports/nav_reference.json
+    params:
+      - seed
+      - embodiment
+      - nav
+      - nav_env
+      - obstacle_maps
+      - evaluate.decode
+    outs:
+      - data/nav_eval/episodes.jsonl:
+          persist: true        # resume after a kill (records carry a run fingerprint)
+      - data/nav_eval/steps.jsonl:
+          persist: true        # the prompt/reply log
+      - data/nav_eval/cache:
+          persist: true        # the MLLM reply cache: commit it to replay a run at zero cost
+          cache: false
+      - reports/figures/nav_eval
+      - reports/nav_table.md:
+          cache: false
+    metrics:
+      - reports/nav_metrics.json:
+          cache: false
+
 plots:
   - training_loss:
       template: linear

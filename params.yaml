@@ -151,3 +151,25 @@ nav_reference:              # reference agents on the generated episodes (framin
   max_episodes: 100         # seeded sample of the split (0 = all); 100 episodes ~ +-10 SR points
   figures: 3                # top-down trajectory figures of the first N sampled episodes, per agent
   n_boot: 2000              # bootstrap resamples of scenes per 95 % CI
+
+nav:                        # the MLLM navigator (issue 8): policy, episodes, API; navigator keys below
+  policy: grounded          # grounded (offline heuristic, oracle semantics; no key) | openai (MLLM)
+  model: gpt-5-mini         # openai: any model of an OpenAI-compatible server
+  base_url: ""              # "" = OPENAI_BASE_URL, else the official endpoint
+  api_key_env: OPENAI_API_KEY
+  reasoning_effort: low     # minimal | low | medium | high ("" = not sent)
+  max_completion_tokens: 4000   # reasoning tokens count against it; doubled once on finish_reason length
+  timeout_s: 120.0
+  max_retries: 4            # tenacity retries on timeouts, 429 and 5xx (exponential backoff)
+  concurrency: 8            # episodes at a time for API policies (offline policies: 1)
+  max_episodes: 60          # seeded subset of the episodes (0 = all)
+  split: val_unseen         # generated episodes: data/episodes/<split>.json.gz
+  episodes_path: ""         # or a VLN-CE R2R-CE / RxR-CE file (scenes matched by scan id)
+  gt_path: ""               # "" = <episodes>_gt.json.gz beside it when present
+  languages: []             # RxR-CE language filter, e.g. [en-US, en-IN] ([] = all)
+  figures: 6                # trajectory figures of the first N episodes
+  n_boot: 2000
+  prices:                   # USD per 1M tokens (reasoning tokens are billed as output)
+    gpt-5-mini: {input: 0.25, cached_input: 0.025, output: 2.0}
+    gpt-5: {input: 1.25, cached_input: 0.125, output: 10.0}
+    gpt-5-nano: {input: 0.05, cached_input: 0.005, output: 0.4}

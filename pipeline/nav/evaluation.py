@@ -351,3 +351,142 @@ def table_markdown(rows: dict[str, dict[str, Any]], title: str) -> str:
                          + f" | {m.get('episodes', '–')} |")
         lines.append("")
     return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- stage wiring
+
+@dataclasses.dataclass(frozen=True)
+class EvalConfig:
+    """The evaluation's own ``nav`` params keys (the navigator's keys are in ``navigator.py``).
+
+    policy: ``grounded`` (offline heuristic, the default: no key needed) or ``openai``.
+    model / base_url / api_key_env / reasoning_effort / max_completion_tokens / timeout_s /
+    max_retries: the ``openai`` policy (``pipeline/nav/policies/openai_policy.py``); base_url ""
+    = ``OPENAI_BASE_URL`` or the official endpoint. prices: USD per 1M tokens per model
+    (``input``, ``cached_input``, ``output``). concurrency: episodes at a time for API policies
+    (offline policies use one worker: they are CPU-bound). max_episodes: seeded subset (0 = all).
+    split: the generated split; episodes_path / gt_path: a VLN-CE R2R-CE / RxR-CE file pair
+    instead ("" = the generated ``data/episodes/<split>.json.gz``; gt "" = ``<name>_gt.json.gz``
+    beside it when present). languages: RxR-CE language filter ([] = all). figures: trajectory
+    figures for the first N episodes. n_boot: bootstrap resamples per CI.
+    """
+
+    policy: str = "grounded"
+    model: str = "gpt-5-mini"
+    base_url: str = ""
+    api_key_env: str = "OPENAI_API_KEY"
+    reasoning_effort: str = "low"
+    max_completion_tokens: int = 4000
+    timeout_s: float = 120.0
+    max_retries: int = 4
+    concurrency: int = 8
+    max_episodes: int = 60
+    split: str = "val_unseen"
+    episodes_path: str = ""
+    gt_path: str = ""
+    languages: list[str] = dataclasses.field(default_factory=list)
+    prices: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
+    figures: int = 6
+    n_boot: int = 2000
+
+    def validate(self) -> None:
+        if self.policy not in POLICIES:
+            raise ValueError(f"policy must be one of {list(POLICIES)}, got {self.policy!r}")
+        from pipeline.nav.policies.openai_policy import REASONING_EFFORTS
+
+        if self.reasoning_effort not in REASONING_EFFORTS:
+            raise ValueError(f"reasoning_effort must be one of {list(REASONING_EFFORTS)}, got {self.reasoning_effort!r}")
+        if self.max_completion_tokens < 16 or self.max_retries < 0 or self.timeout_s <= 0:
+            raise ValueError("need max_completion_tokens >= 16, max_retries >= 0, timeout_s > 0")
+        if self.concurrency < 1 or self.max_episodes < 0 or self.figures < 0 or self.n_boot < 1:
+            raise ValueError("need concurrency >= 1, max_episodes >= 0, figures >= 0, n_boot >= 1")
+        for model, p in self.prices.items():
+            if not isinstance(p, dict) or not {"input", "output"} <= set(p) or \
+                    any(not isinstance(v, (int, float)) or v < 0 for v in p.values()):
+                raise ValueError(f"prices.{model}: expected {{input, output[, cached_input]}} >= 0 USD per 1M tokens")
+
+
+POLICIES = ("grounded", "openai")
+#: EvalConfig keys that do not change results (excluded from the run fingerprint)
+NON_RESULT_KEYS = ("concurrency", "max_episodes", "timeout_s", "max_retries", "prices", "figures", "n_boot",
+                   "api_key_env", "base_url")
+
+
+def make_policy(cfg: EvalConfig, switches: Any, max_decisions: int, cache_dir: str | Path) -> Any:
+    """The configured policy; ``openai`` gets the reply cache at ``cache_dir/replies.jsonl``."""
+    if cfg.policy == "grounded":
+        from pipeline.nav.policies.grounded import GroundedConfig, GroundedPolicy
+
+        return GroundedPolicy(switches, GroundedConfig(max_decisions=max_decisions))
+    from pipeline.nav.policies.cache import ReplyCache
+    from pipeline.nav.policies.openai_policy import OpenAIConfig, OpenAIPolicy, price_table
+
+    oc = OpenAIConfig(model=cfg.model, base_url=cfg.base_url, api_key_env=cfg.api_key_env,
+                      reasoning_effort=cfg.reasoning_effort, max_completion_tokens=cfg.max_completion_tokens,
+                      timeout_s=cfg.timeout_s, max_retries=cfg.max_retries, prices=price_table(cfg.prices))
+    return OpenAIPolicy(oc, cache=ReplyCache(Path(cache_dir) / "replies.jsonl"), visit_info=switches.visit_info)
+
+
+def is_io_bound(policy: Any) -> bool:
+    """API policies wait on the network: several episodes may run at once."""
+    return type(policy).__name__ == "OpenAIPolicy"
+
+
+class SceneCache:
+    """Loads each ``NavScene`` once (thread-safe); scenes are read-only while episodes run."""
+
+    def __init__(self, root: str | Path = "."):
+        self.root = Path(root)
+        self._scenes: dict[str, Any] = {}
+        self._lock = threading.Lock()
+        self._scene_locks: dict[str, threading.Lock] = {}
+
+    def get(self, scene_id: str) -> Any:
+        from pipeline.nav.scene import NavScene
+
+        with self._lock:
+            lock = self._scene_locks.setdefault(scene_id, threading.Lock())
+        with lock:
+            if scene_id not in self._scenes:
+                try:
+                    self._scenes[scene_id] = NavScene.load(scene_id, self.root)
+                except (FileNotFoundError, OSError) as exc:
+                    raise InputError(f"nav_eval: scene {scene_id!r} of the episodes cannot be loaded: {exc}") from exc
+            return self._scenes[scene_id]
+
+
+def _jsonable_step(rec: dict[str, Any]) -> dict[str, Any]:
+    out = dict(rec)
+    usage = dict(out.get("usage") or {})
+    out["usage"] = usage
+    return out
+
+
+def navigator_runner(scenes: SceneCache, policy: Any, source: Any, nav_config: Any, switches: Any,
+                     prompt_config: Any, body: Any, env_config: Any) -> Callable[[Any], EpisodeOutcome]:
+    """An episode runner: fresh ``NavEnv`` per episode, the navigator loop, VLN-CE measures.
+
+    Distances for the measures are geodesic (``GeodesicField`` over the navigability model);
+    ``info`` holds the per-step timing totals (render, obstacle map, prediction, prompt, policy,
+    walking) and the navigator's stop reason.
+    """
+    from pipeline.metrics.nav import episode_metrics_all
+    from pipeline.nav.env import NavEnv
+    from pipeline.nav.geodesic import GeodesicField
+    from pipeline.nav.navigator import run_navigator_episode
+
+    def run(ep: Any) -> EpisodeOutcome:
+        scene = scenes.get(ep.scene_id)
+        env = NavEnv(scene, body, max_steps=env_config.max_steps)
+        result, steps = run_navigator_episode(env, ep, policy, source, nav_config, switches, None, prompt_config)
+        field = GeodesicField(scene.nav, np.asarray(ep.goal_position, np.float64))
+        metrics = episode_metrics_all(result, field.distance, ep.gt_locations, PROTOCOLS, env_config.success_distance)
+        timing: dict[str, float] = {}
+        for s in steps:
+            for k, v in (s.get("timings") or {}).items():
+                timing[k] = timing.get(k, 0.0) + float(v)
+        info = {"timings": timing, "stop_reason": result.extra.get("stop_reason"),
+                "graph_nodes": result.extra.get("graph_nodes"), "trajectory_nodes": result.extra.get("trajectory_nodes")}
+        return EpisodeOutcome(result, metrics, [_jsonable_step(s) for s in steps], info)
+
+    return run

@@ -270,6 +270,7 @@ class GroundedPolicy:
     """Offline heuristic with oracle semantics; honours the prompt switches (module docstring)."""
 
     name = NAME
+    needs_images = False  # reads the oracle labels, not the RGB views (the navigator skips rendering them)
 
     def __init__(self, switches: "PromptSwitches | None" = None, config: GroundedConfig = GroundedConfig()):
         from pipeline.nav.prompt import PromptSwitches

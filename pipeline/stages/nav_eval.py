@@ -1,0 +1,281 @@
+"""Stage ``nav_eval``: the navigator with the configured policy and waypoint source on the episodes.
+
+Episodes: ``data/episodes/<nav.split>.json.gz`` (+ ``_gt``) by default, or a VLN-CE R2R-CE /
+RxR-CE pair named by ``nav.episodes_path`` / ``nav.gt_path`` (matched by scan id against the
+scenes under ``data/scenes``); a seeded subset of ``nav.max_episodes``. Policy ``nav.policy``
+(``grounded``: offline heuristic with oracle semantics, the default; ``openai``: the MLLM over an
+OpenAI-compatible server, ``nav.concurrency`` episodes at a time, replies cached under
+``data/nav_eval/cache/``). Resumes after a kill (``pipeline/nav/evaluation.py``).
+
+Writes ``reports/nav_metrics.json`` (DVC metrics: NE, OSR, SR, SPL, nDTW with 95 % CIs under
+both protocols; calls, tokens, cost), ``reports/nav_table.md`` (the paper's Table I layout beside
+the reference agents of ``reports/nav_reference.json``), ``data/nav_eval/{episodes,steps}.jsonl``
+(per-episode records; the prompt/reply log), trajectory figures in ``reports/figures/nav_eval/``;
+logs one MLflow run (experiment ``navigation``).
+
+Run the real MLLM: ``OPENAI_API_KEY=... dvc exp run -S nav.policy=openai -S nav.model=gpt-5-mini``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import textwrap
+import threading
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline.io import InputError, atomic_path, write_json, write_text
+from pipeline.nav.config import nav_env_config
+from pipeline.nav.episodes import gt_path_for
+from pipeline.nav.evaluation import (
+    NON_RESULT_KEYS,
+    PROTOCOLS,
+    EvalConfig,
+    SceneCache,
+    file_digest,
+    is_io_bound,
+    load_episodes,
+    make_policy,
+    navigator_runner,
+    run_episodes,
+    run_fingerprint,
+    select_episodes,
+    summarise,
+    table_markdown,
+)
+from pipeline.nav.navigator import navigator_settings
+from pipeline.params import ParamsError, build, embodiment, section
+from pipeline.scenes.index import INDEX_PATH, read_index
+from pipeline.stages.common import derived_seed, global_seed, print_summary, progress, stage_params, timed
+
+EPISODES_DIR = Path("data/episodes")
+OUT_DIR = Path("data/nav_eval")
+CACHE_DIR = OUT_DIR / "cache"
+METRICS_PATH = Path("reports/nav_metrics.json")
+TABLE_PATH = Path("reports/nav_table.md")
+REFERENCE_PATH = Path("reports/nav_reference.json")
+FIGURES_DIR = Path("reports/figures/nav_eval")
+REFERENCE_LABELS = {"oracle": "Oracle (shortest path, privileged)", "random_waypoint": "Random waypoint",
+                     "forward_only": "Forward only"}
+CACHE_README = """# MLLM reply cache
+
+`replies.jsonl`: one record per API request the `openai` policy made, keyed by the SHA-256 of the
+full request (model, messages with the image bytes, strict JSON schema, reasoning effort, budget).
+A rerun with the same settings replays these replies at zero cost and reproduces the run. This
+folder is a DVC output with `persist: true, cache: false`: commit it with the results.
+"""
+HEADLINE_KEYS = ("ne", "oracle_success", "success", "spl", "ndtw", "sdtw")
+
+
+def eval_config(nav: dict[str, Any]) -> EvalConfig:
+    """This stage's keys of the shared ``nav`` section; keys nobody knows raise ParamsError."""
+    from pipeline.nav.navigator import NavigatorConfig
+    from pipeline.nav.prompt import PromptConfig, PromptSwitches
+    from pipeline.nav.waypoint_sources import SourceConfig
+
+    mine = {f.name for f in dataclasses.fields(EvalConfig)}
+    known = set(mine)
+    for cls in (NavigatorConfig, SourceConfig, PromptSwitches, PromptConfig):
+        known |= {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(nav) - known)
+    if unknown:
+        raise ParamsError(f"params.yaml: nav: unknown key(s) {unknown}; expected some of {sorted(known)}")
+    return build(EvalConfig, {k: v for k, v in nav.items() if k in mine}, "nav")
+
+
+def episode_files(cfg: EvalConfig) -> tuple[Path, Path | None]:
+    """The episode file and its gt file (None when there is none)."""
+    if cfg.episodes_path:
+        ep = Path(cfg.episodes_path)
+        gt = Path(cfg.gt_path) if cfg.gt_path else gt_path_for(ep)
+        return ep, (gt if (cfg.gt_path or gt.is_file()) else None)
+    ep = EPISODES_DIR / f"{cfg.split}.json.gz"
+    return ep, gt_path_for(ep)
+
+
+def _trio(v: Any) -> Any:
+    if not isinstance(v, dict) or v.get("mean") is None:
+        return None
+    return {k: v[k] for k in ("mean", "ci_low", "ci_high")}
+
+
+def headline(summary: dict[str, Any]) -> dict[str, Any]:
+    """The DVC-metric numbers: per protocol NE/OSR/SR/SPL/nDTW/SDTW with CIs; usage totals."""
+    out: dict[str, Any] = {p: {k: _trio(a.get(k)) for k in HEADLINE_KEYS} for p, a in summary["protocols"].items()}
+    first = summary["protocols"][PROTOCOLS[0]]
+    out["ne_infinite"] = first.get("ne_infinite", 0)
+    u = summary["usage"]
+    out["usage"] = {k: u[k] for k in ("calls", "retries", "cached", "prompt_tokens", "completion_tokens",
+                                      "reasoning_tokens", "tokens", "cost_usd", "cost_usd_per_episode",
+                                      "latency_s_per_call")}
+    out["fallbacks"] = summary["fallbacks"]
+    out["fallback_rate"] = summary["fallback_rate"]
+    return out
+
+
+def reference_rows(path: Path = REFERENCE_PATH) -> dict[str, dict[str, Any]]:
+    """Table rows of the reference agents from ``reports/nav_reference.json`` ({} when absent)."""
+    if not path.is_file():
+        return {}
+    from pipeline.io import read_json
+
+    data = read_json(path, "reference-agent metrics")
+    rows = {}
+    for name, h in (data.get("agents") or {}).items():
+        rows[REFERENCE_LABELS.get(name, name)] = {
+            p: {**h[p], "ne": h.get("ne"), "ndtw": h.get("ndtw"), "episodes": data.get("episodes")}
+            for p in PROTOCOLS if p in h}
+    return rows
+
+
+def run_label(policy_name: str, source: str, switches: Any) -> str:
+    """Row label: the policy's own name, the waypoint source and any ablation."""
+    off = [n for n, on in (("VisitInfo", switches.visit_info), ("TopoGraph", switches.topo_graph),
+                           ("Supplementary Info", switches.supplementary)) if not on]
+    return f"{policy_name}, {source} waypoints" + (f", w/o {', '.join(off)}" if off else "")
+
+
+def _figures(records: list[dict], episodes: dict[str, Any], scenes: SceneCache, folder: Path, n: int,
+             success_distance: float) -> int:
+    from pipeline.viz.trajectory import plot_episode
+
+    count = 0
+    topdowns: dict[str, Any] = {}
+    for rec in records[:n]:
+        ep = episodes[rec["episode_id"]]
+        if ep.scene_id not in topdowns:
+            topdowns[ep.scene_id] = scenes.get(ep.scene_id).nav.topdown()
+        m = rec["metrics"]["official"]
+        ne = "inf" if not math.isfinite(m["ne"]) else f"{m['ne']:.2f} m"
+        caption = (f"{rec['policy']}: NE {ne}, SR official {m['success']:.0f} / waypoint "
+                   f"{rec['metrics']['waypoint']['success']:.0f}, SPL {m['spl']:.2f}, {rec['decisions']} decisions, "
+                   f"{rec['steps']} steps, stop: {rec['info'].get('stop_reason')}")
+        title = f"{ep.scene_id} episode {ep.episode_id}\n" + textwrap.fill(ep.instruction, 90, max_lines=3,
+                                                                           placeholder=" ...")
+        plot_episode(topdowns[ep.scene_id], folder / f"{ep.episode_id}.png", np.asarray(rec["positions"]),
+                     ep.start_position, ep.start_heading, ep.goal_position, ep.gt_locations, ep.reference_path,
+                     success_distance, title=title, caption=caption)
+        count += 1
+    return count
+
+
+def _log_mlflow(nav: dict[str, Any], metrics: dict[str, Any], label: str) -> None:
+    import mlflow
+
+    from pipeline.model.train import git_commit
+    from pipeline.stages.train import tracking_uri
+
+    mlflow.set_tracking_uri(tracking_uri())
+    mlflow.set_experiment("navigation")
+    with mlflow.start_run(run_name=f"{os.environ.get('DVC_EXP_NAME') or 'workspace'}:nav_eval"):
+        mlflow.set_tags({"stage": "nav_eval", "policy": metrics["policy"], "label": label, "git_commit": git_commit(),
+                         "dvc_exp_name": os.environ.get("DVC_EXP_NAME", "")})
+        mlflow.log_params({f"nav.{k}": str(v)[:500] for k, v in nav.items()})
+        for p in PROTOCOLS:
+            for k, v in metrics[p].items():
+                if isinstance(v, dict) and v.get("mean") is not None and np.isfinite(v["mean"]):
+                    mlflow.log_metric(f"{p}/{k}", float(v["mean"]))
+        for k, v in metrics["usage"].items():
+            mlflow.log_metric(f"usage/{k}", float(v))
+        for p in (METRICS_PATH, TABLE_PATH, OUT_DIR / "episodes.jsonl", OUT_DIR / "steps.jsonl"):
+            if p.is_file():
+                mlflow.log_artifact(str(p))
+        if FIGURES_DIR.is_dir():
+            mlflow.log_artifacts(str(FIGURES_DIR), artifact_path="figures")
+
+
+def main() -> None:
+    params = stage_params()
+    nav = section(params, "nav")
+    cfg = eval_config(nav)
+    nav_cfg, source_cfg, switches, prompt_cfg = navigator_settings(nav)
+    env_cfg = nav_env_config(params)
+    body = embodiment(params)
+    seed = global_seed(params)
+
+    ep_path, gt_path = episode_files(cfg)
+    scene_ids = [e.scene_id for e in read_index(INDEX_PATH)]
+    all_eps, counts = load_episodes(ep_path, gt_path, scene_ids, cfg.languages or None)
+    if not all_eps:
+        raise InputError(f"{ep_path}: no episodes")
+    episodes = select_episodes(all_eps, cfg.max_episodes, derived_seed(seed, "nav_eval", "sample"))
+
+    from pipeline.model.decoding import DecodeConfig
+    from pipeline.nav.waypoint_sources import make_waypoint_source
+    from pipeline.obstacle_map import ObstacleConfig
+
+    obstacle_cfg = build(ObstacleConfig, section(params, "obstacle_maps"), "obstacle_maps")
+    decode_cfg = build(DecodeConfig, section(params, "evaluate").get("decode", {}), "evaluate.decode")
+    source = make_waypoint_source(source_cfg, body, obstacle_cfg, decode_cfg)
+    policy = make_policy(cfg, switches, nav_cfg.max_decisions, CACHE_DIR)
+    settings = {
+        "policy": policy.name, "eval": {k: v for k, v in dataclasses.asdict(cfg).items() if k not in NON_RESULT_KEYS},
+        "navigator": dataclasses.asdict(nav_cfg), "source": dataclasses.asdict(source_cfg),
+        "switches": dataclasses.asdict(switches), "prompt": dataclasses.asdict(prompt_cfg),
+        "embodiment": dataclasses.asdict(body), "nav_env": dataclasses.asdict(env_cfg), "seed": seed,
+        "episodes": file_digest(ep_path, gt_path),
+    }
+    fingerprint = run_fingerprint(settings)
+    CACHE_DIR.mkdir(parents=True, exist_ok=True)  # a DVC out even when the policy is offline
+    readme = CACHE_DIR / "README.md"
+    if not readme.is_file():
+        write_text(readme, CACHE_README)
+    scenes = SceneCache(".")
+    runner = navigator_runner(scenes, policy, source, nav_cfg, switches, prompt_cfg, body, env_cfg)
+    workers = cfg.concurrency if is_io_bound(policy) else 1
+    bar = iter(progress(range(len(episodes)), "nav_eval episodes", len(episodes)))
+    bar_lock = threading.Lock()
+
+    def tick(_rec: dict) -> None:
+        with bar_lock:
+            next(bar, None)
+
+    with timed("nav_eval") as t:
+        records = run_episodes(episodes, runner, OUT_DIR, fingerprint, policy.name, workers, on_done=tick)
+    for _ in bar:  # close the bar (resumed episodes were not ticked)
+        pass
+    summary = summarise(records, derived_seed(seed, "nav_eval", "bootstrap"), cfg.n_boot)
+    label = run_label(policy.name, source_cfg.waypoint_source, switches)
+    metrics = {
+        "policy": policy.name, "label": label, "mllm": cfg.policy == "openai",
+        "model": cfg.model if cfg.policy == "openai" else None,
+        "reasoning_effort": cfg.reasoning_effort if cfg.policy == "openai" else None,
+        "waypoint_source": source_cfg.waypoint_source, "switches": dataclasses.asdict(switches),
+        "episodes_file": str(ep_path), "episodes": len(records), "episodes_in_file": counts["in_file"],
+        "episodes_without_scene": counts["no_scene"], "scenes": summary["scenes"], "decisions": summary["decisions"],
+        "embodiment": body.name, "max_steps": env_cfg.max_steps, "max_decisions": nav_cfg.max_decisions,
+        "protocols": {"official": "success = STOP called and geodesic < 3 m; OSR over every low-level position",
+                      "waypoint": "success = final geodesic <= 3 m, no STOP needed"},
+        "ci": f"95 % percentile bootstrap over scenes ({cfg.n_boot} resamples)",
+        **headline(summary),
+    }
+    write_json(METRICS_PATH, metrics)
+    rows = {**reference_rows(), label: summary["protocols"]}
+    title = (f"Navigation on {ep_path.name} ({len(records)} episodes, {summary['scenes']} scenes, "
+             f"{body.name} embodiment)")
+    note = ("" if cfg.policy == "openai" else
+            "\n_The grounded policy is an offline heuristic with oracle semantics (ground-truth object and room "
+            "labels), not an MLLM result._\n")
+    write_text(TABLE_PATH, table_markdown(rows, title) + note)
+    by_id = {str(e.episode_id): e for e in episodes}
+    with atomic_path(FIGURES_DIR) as tmp:
+        tmp.mkdir(parents=True)
+        n_fig = _figures(records, by_id, scenes, tmp, cfg.figures, env_cfg.success_distance) if cfg.figures else 0
+    _log_mlflow(nav, metrics, label)
+    o, w = summary["protocols"]["official"], summary["protocols"]["waypoint"]
+    print_summary("nav_eval", {
+        "policy": label, "episodes": len(records),
+        "SR official": o["success"]["mean"], "SR waypoint": w["success"]["mean"], "SPL": o["spl"]["mean"],
+        "nDTW": o["ndtw"]["mean"] if o.get("ndtw") else float("nan"),
+        "NE (m)": o["ne"]["mean"] if o.get("ne") else float("inf"),
+        "calls": summary["usage"]["calls"], "cost_usd": summary["usage"]["cost_usd"],
+        "fallback rate": summary["fallback_rate"], "figures": n_fig, "seconds": t["seconds"],
+    })
+
+
+if __name__ == "__main__":
+    main()
