@@ -145,7 +145,10 @@ def test_run_oracle_and_forward_only(workdir):
     aggs, records, steps = run(eps, stage, embodiment(params), NavEnvConfig(), seed=3, root=workdir)
     assert aggs["oracle"]["official"]["success"]["mean"] == 1.0
     assert aggs["forward_only"]["official"]["success"]["mean"] == 0.5
-    assert aggs["forward_only"]["waypoint"]["episodes"] == 2 and aggs["oracle"]["official"]["ci"]["clusters"] == 1
+    assert aggs["forward_only"]["waypoint"]["episodes"] == 2
+    assert aggs["oracle"]["official"]["ci"]["clusters"] is None  # one scene: episodes are resampled
+    lo, hi = (aggs["forward_only"]["official"]["success"][k] for k in ("ci_low", "ci_high"))
+    assert lo == 0.0 and hi == 1.0
     assert [r["agent"] for r in records] == ["oracle", "forward_only"] * 2
     assert steps["oracle"] == sum(int(r["steps"]) for r in records if r["agent"] == "oracle")
 

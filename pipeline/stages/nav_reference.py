@@ -174,8 +174,11 @@ def run(
                 if topdown is not None and ep.episode_id in figure_ids:
                     _figure(topdown, ep, name, result, m, cfg, figures_dir)
     boot_seed = derived_seed(seed, "nav_reference", "bootstrap")
+    # Scenes are the resampling unit; with a single scene there is nothing to resample, so
+    # episodes are (the "ci" entry of each aggregate says which).
     aggs = {
-        a: {p: aggregate(per_agent[a][p], clusters=clusters[a], seed=boot_seed, n_boot=stage.n_boot) for p in PROTOCOLS}
+        a: {p: aggregate(per_agent[a][p], clusters=clusters[a] if len(by_scene) > 1 else None, seed=boot_seed,
+                         n_boot=stage.n_boot) for p in PROTOCOLS}
         for a in agents
     }
     return aggs, records, steps_total
@@ -210,7 +213,8 @@ def main() -> None:
             "official": "success = STOP called and geodesic < 3 m; OSR d < 3 m",
             "waypoint": "success = final geodesic <= 3 m, no STOP needed; OSR d <= 3 m",
         },
-        "ci": f"95 % percentile bootstrap over scenes ({stage.n_boot} resamples)",
+        "ci": (f"95 % percentile bootstrap over {'scenes' if len(scenes) > 1 else 'episodes (one scene)'} "
+               f"({stage.n_boot} resamples)"),
     }
     write_json(REPORT_PATH, {**header, "agents": {a: headline(aggs[a]) for a in aggs}})
     write_json(DETAIL_PATH, {**header, "aggregate": aggs, "episodes_detail": records})
