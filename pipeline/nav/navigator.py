@@ -12,8 +12,9 @@ Per high-level step (paper Algorithm 1 and "MLLM-Based Planner"):
    angle), each with its direction (front/right/back/left: which of views 0/3/6/9 is nearest its
    relative angle), distance, visited flag and ORACLE labels (object categories in a window of
    the view that looks most directly at it, above its floor point) and room type. The four views
-   get the option ids drawn (:func:`draw_option_ids`); each option node keeps the view it was
-   seen in as its image (History / Supplementary Info).
+   get the option ids drawn (:func:`draw_option_ids`); an unvisited option node takes the view it
+   is seen in as its image (Supplementary Info), kept once visited (History: the view in which
+   the place was chosen; the start has none).
 4. **Prompt** (:func:`pipeline.nav.prompt.build_prompt`) and **decide** (``policy.decide``). The
    action may be any allowed target of the prompt (an option, a Supplementary place, a visited
    TopoGraph place); an id outside them (a policy bug) is logged as ``fallback: id_not_offered``
@@ -251,8 +252,8 @@ def run_navigator_episode(
         t0 = time.perf_counter()
         options = build_options(graph, current, obs, scene, config.label_min_pixels, emb.hfov)
         views = prompt_views(obs, graph, options, emb.hfov, emb.camera_height)
-        for o in options:
-            if o.direction in views:
+        for o in options:  # an unvisited place keeps the view it was last seen in; a visited one the view it was chosen in
+            if o.direction in views and not o.visited:
                 graph.nodes[o.node_id].image = views[o.direction]
         cur_room = scene.room_info(obs.pose.position) if hasattr(scene, "room_info") else None
         view_labels = {d: [c for c in obs.labels_in_view(k, list(scene.categories), config.label_min_pixels)

@@ -197,8 +197,8 @@ _ROLE = ("You are an embodied robot that navigates in a real indoor environment,
 _DEFINITIONS = {
     "instruction": "'Instruction' is a global, step-by-step guidance to the destination. Some steps may already "
                    "be done: align it with the History and Trajectory to find which step comes next.",
-    "history": "'History' lists the places you have visited, in order, each with the image in which you first "
-               "chose it (the place ids are marked in the images).",
+    "history": "'History' lists the places you have visited, in order, each with the image in which you chose "
+               "it (the place ids are marked in the images; the start place has none).",
     "trajectory": "'Trajectory' is the sequence of visited place ids, repeats included.",
     "topo_graph": "'TopoGraph' is the topological map of the explored area: for every visited place, the places "
                   "directly reachable from it in a straight line. Use it to plan: you may go to any place in it, "
