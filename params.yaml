@@ -173,3 +173,21 @@ nav:                        # the MLLM navigator (issue 8): policy, episodes, AP
     gpt-5-mini: {input: 0.25, cached_input: 0.025, output: 2.0}
     gpt-5: {input: 1.25, cached_input: 0.125, output: 10.0}
     gpt-5-nano: {input: 0.05, cached_input: 0.005, output: 0.4}
+  # navigator (pipeline/nav/navigator.py, topograph.py, waypoint_sources.py, prompt.py)
+  waypoint_source: predictor  # predictor (ours, exported) | depth (DC-VLN-style baseline) | reference | gt_graph (upper bound)
+  predictor_path: models/export/predictor.onnx
+  depth_checkpoint: models/depth/best.ckpt
+  graphs_dir: data/graphs   # gt_graph: data/graphs/<split>.json
+  gt_radius: 3.25           # gt_graph: nearest graph node within the predictor's range
+  merge_node: 0.5           # m: a waypoint this close to an existing node takes its id (ETPNav-style localisation radius, 2 forward steps)
+  merge_waypoints: 0.5      # m: two waypoints this close merge (keep the higher score)
+  max_decisions: 15         # high-level steps (ETPNav R2R max_traj_len 15, MapGPT max_action_len 15)
+  max_leg_actions: 80       # low-level actions per graph edge walked (<= 3.25 m legs)
+  label_min_pixels: 8       # ORACLE option labels: pixels a category needs in the option's window
+  visit_info: true          # ablations (paper Tables IV-VI): VisitInfo, TopoGraph, Supplementary Info
+  topo_graph: true
+  supplementary: true
+  detail: low               # OpenAI image detail (MapGPT / AO-Planner: low)
+  jpeg_quality: 85
+  max_history_images: 6     # most recent visited places shown with their images
+  max_supplementary_images: 6
