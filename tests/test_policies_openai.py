@@ -221,3 +221,73 @@ def test_missing_key_is_an_input_error(monkeypatch):
     monkeypatch.delenv("OPENAI_API_KEY")
     with pytest.raises(InputError, match="OPENAI_API_KEY"):
         OpenAIPolicy(OpenAIConfig(base_url="http://127.0.0.1:9/v1")).decide(_state([(1, False)]), _prompt([1]))
+
+
+# ----------------------------------------------------------------------------- a full episode
+
+@pytest.mark.slow
+def test_full_episode_through_the_navigator_and_the_loopback_server(tmp_path):
+    """E's navigator loop on a tiny procedural house with the openai policy against the loopback
+    server: images (base64 JPEG data URLs with detail) and TopoGraph text are in the recorded
+    requests; a 5xx and a truncated reply on the way are retried; a rerun replays from the cache."""
+    import numpy as np
+
+    from pipeline.nav.env import NavEnv
+    from pipeline.nav.navigator import NavigatorConfig, run_navigator_episode
+    from pipeline.nav.scene import NavScene
+    from pipeline.nav.waypoint_sources import ReferenceSource
+    from pipeline.navigability import NavConfig, NavigabilityModel
+    from pipeline.params import Embodiment
+    from pipeline.render import RenderConfig
+    from pipeline.scenes.procedural import HouseConfig, generate_house
+    from tests.fake_openai_server import allowed_actions
+
+    emb = Embodiment("tiny", 1.5, 0.1, 1.25, 90.0, 48, 48, 0.0, 10.0, 48, 48, 15.0, 0.25, True)
+    mesh, _ = generate_house(5, HouseConfig(area_range=(40.0, 60.0), rooms_range=(3, 4), max_levels=1,
+                                            stairs_prob=0.0, ramp_prob=0.0, platform_prob=0.0))
+    nav = NavigabilityModel.build(mesh, NavConfig(require_ceiling=True))
+    scene = NavScene.from_mesh(mesh, nav, "tiny_house")
+    pts = nav.navigable_points()
+    start = pts[int(np.argmax(nav.clearance(pts)))]
+    ep = SimpleNamespace(episode_id="e1", instruction="Walk into the kitchen and stop by the fridge.",
+                         start_position=start, start_heading=0.0, goal_position=start)
+
+    def reply(request):  # first allowed place twice, then stop
+        n_user = sum(1 for p in request["messages"][1]["content"] if p["type"] == "text" and p["text"].startswith("Trajectory"))
+        traj = next(p["text"] for p in request["messages"][1]["content"]
+                    if p["type"] == "text" and p["text"].startswith("Trajectory"))
+        ids = [a for a in allowed_actions(request) if a != "stop"]
+        assert n_user == 1
+        places = len(traj.split()) - 2  # "Trajectory: Place 0 4 ..."
+        return action_reply("stop" if places >= 3 or not ids else ids[0])
+
+    def run_once(script):
+        env = NavEnv(scene, emb, max_steps=500, render_config=RenderConfig(rgb=True, nthreads=1))
+        with FakeOpenAIServer(script, default=reply) as srv:
+            pol = OpenAIPolicy(_cfg(srv), cache=ReplyCache(tmp_path / "replies.jsonl"))
+            result, steps = run_navigator_episode(env, ep, pol, ReferenceSource(emb), NavigatorConfig(max_decisions=6))
+            return result, steps, srv.chat_requests
+
+    result, steps, reqs = run_once([error_reply(503), length_reply()])
+    assert len(steps) == 3 and steps[-1]["action"] == "stop" and result.stop_called
+    assert result.extra["stop_reason"] == "policy" and len(result.positions) > 1
+    assert steps[0]["usage"]["retries"] == 1 and steps[0]["usage"]["calls"] == 3  # 503, then length, then ok
+    assert [r["max_completion_tokens"] for r in reqs[:3]] == [4000, 4000, 8000]
+    first, last = reqs[2], reqs[-1]
+    for r in (first, last):
+        assert "temperature" not in r and r["response_format"]["json_schema"]["strict"] is True
+        images = [p for p in r["messages"][1]["content"] if p["type"] == "image_url"]
+        assert len(images) >= 4 and all(p["image_url"]["url"].startswith("data:image/jpeg;base64,") and
+                                        p["image_url"]["detail"] == "low" for p in images)
+        assert base64.b64decode(images[0]["image_url"]["url"].split(",", 1)[1])[:2] == b"\xff\xd8"  # JPEG
+    texts = ["".join(p["text"] for p in r["messages"][1]["content"] if p["type"] == "text") for r in (first, last)]
+    assert "TopoGraph:" in texts[0] and "Place 0 is connected with" in texts[0]
+    assert "Place 0 is connected with" in texts[1] and "Trajectory: Place 0 " in texts[1]
+    # History images appear once the agent has moved
+    assert sum(p["type"] == "image_url" for p in last["messages"][1]["content"]) > \
+        sum(p["type"] == "image_url" for p in first["messages"][1]["content"])
+    # replay: same episode, zero HTTP requests, same trajectory
+    result2, steps2, reqs2 = run_once([])
+    assert reqs2 == []
+    assert [s["action"] for s in steps2] == [s["action"] for s in steps]
+    assert np.allclose(result2.positions, result.positions)
