@@ -71,8 +71,10 @@ stages:
       - data/scenes
       - data/graphs
     params:
+      - seed
       - embodiment
       - render
+      - waypoints.figure_nodes
     outs:
       - data/panoramas
 
@@ -100,6 +102,7 @@ stages:
       - pipeline/stages/common.py
       - pipeline/stages/navigability.py
       - pipeline/stages/obstacle_maps.py
+      - pipeline/stages/render.py
       - pipeline/heatmap.py
       - pipeline/waypoint_table.py
       - pipeline/metrics/obstacle_quality.py
@@ -191,6 +194,81 @@ stages:
           cache: false
     metrics:
       - reports/waypoint_metrics.json:
+          cache: false
+
+  holdout_data:
+    cmd: python -m pipeline.stages.holdout_data
+    deps:
+      - pipeline/stages/holdout_data.py
+      - pipeline/stages/scenes.py
+      - pipeline/stages/navigability.py
+      - pipeline/stages/graphs.py
+      - pipeline/stages/render.py
+      - pipeline/stages/obstacle_maps.py
+      - pipeline/stages/waypoints.py
+      - pipeline/stages/train.py
+      - pipeline/stages/common.py
+      - pipeline/scenes
+      - pipeline/navigability.py
+      - pipeline/graph.py
+      - pipeline/render.py
+      - pipeline/panorama_store.py
+      - pipeline/obstacle_map.py
+      - pipeline/heatmap.py
+      - pipeline/metrics/obstacle_quality.py
+      - pipeline/waypoint_table.py
+      - pipeline/viz
+      - pipeline/conventions.py
+      - pipeline/io.py
+      - pipeline/params.py
+    params:
+      - seed
+      - embodiment
+      - scenes
+      - navigability
+      - graphs
+      - render
+      - obstacle_maps
+      - waypoints
+      - holdout
+    outs:
+      - data/holdout
+
+  evaluate_holdout:
+    cmd: python -m pipeline.stages.evaluate_holdout
+    deps:
+      - pipeline/stages/evaluate_holdout.py
+      - pipeline/stages/evaluate.py
+      - pipeline/stages/holdout_data.py
+      - pipeline/evaluate_model.py
+      - pipeline/predict.py
+      - pipeline/stages/train.py
+      - pipeline/stages/common.py
+      - pipeline/metrics
+      - pipeline/model
+      - pipeline/predictions.py
+      - pipeline/viz
+      - pipeline/waypoint_table.py
+      - pipeline/panorama_store.py
+      - pipeline/conventions.py
+      - pipeline/io.py
+      - pipeline/params.py
+      - data/holdout
+      - models/obstacle_gradient/best.ckpt
+      - models/obstacle_height/best.ckpt
+      - models/depth/best.ckpt
+    params:
+      - seed
+      - evaluate
+    outs:
+      - data/predictions_holdout
+      - reports/figures/predictions_holdout
+      - reports/waypoint_table_holdout.md:
+          cache: false
+      - reports/waypoint_metrics_holdout_detail.json:
+          cache: false
+    metrics:
+      - reports/waypoint_metrics_holdout.json:
           cache: false
 
   export:

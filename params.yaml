@@ -75,9 +75,11 @@ graphs:
 render:
   workers: 2
   node_heading: 0.0
+  rgb_nodes: figures        # RGB views only where read: figures (the waypoint-figure nodes) | all | none
+  max_nodes_per_scene: 0    # 0 = every graph node; else a seeded sample (the graph stays whole)
   renderer:
     nthreads: 0
-    rgb: true
+    rgb: true               # false: no RGB at all
 
 obstacle_maps:
   gradient_threshold: 0.8    # rise per metre of run (0.2 m = max_climb over one 0.25 m cell)
@@ -134,7 +136,17 @@ evaluate:
   figure_nodes: 6
   batch_size: 64
   decode: {k: 5, nms_rows: 5, nms_cols: 7, include_first: true}
-  bootstrap: {n_boot: 2000, level: 0.95}   # percentile CIs resampling scenes (headline) and nodes
+  bootstrap: {n_boot: 2000, level: 0.95, min_scenes: 5, block_m: 8.0}   # CIs resampling scenes (8 m blocks below 5 scenes) and nodes
+
+holdout:                    # real meshes no predictor trains on: stages holdout_data -> evaluate_holdout
+  dir: ../shared/data/meshes  # any folder of .glb/.gltf/.ply/.obj (MP3D/HM3D .glb: up_axis y)
+  pattern: hospital_two_floors_collision.glb
+  up_axis: z
+  scale: 1.0
+  max_nodes: 200              # rendered + scored nodes per scene (seeded sample of the whole graph); 0 = all
+  navigability: {}            # overrides of the main sections for this set (embodiment, graphs,
+  render: {workers: 1}        #   obstacle_maps and waypoints.heatmap are the main ones)
+  waypoints: {figure_nodes: 2}
 
 export:
   variant: obstacle_gradient

@@ -5,7 +5,8 @@ A predictor is a Lightning checkpoint (``models/<variant>/best.ckpt``: its own c
 input it reads), an exported obstacle-map model (``models/export/predictor.{onnx,pt2}``) or
 ``reference`` (the learning-free free-sector reference). Its logits are decoded (optional
 linear-reachability mask, NMS) and scored with DC-VLN's waypoint metrics plus percentile
-bootstrap 95 % CIs that resample **scenes** (nodes of a scene are not independent) and, as a
+bootstrap 95 % CIs that resample **scenes** (nodes of a scene are not independent; spatial
+blocks when a table has fewer than ``min_scenes`` scenes, e.g. one held-out building) and, as a
 second reading, nodes:
 
 ```bash
@@ -43,12 +44,35 @@ class BootstrapConfig:
 
     n_boot: int = 2000
     level: float = 0.95
+    min_scenes: int = 5  # fewer scenes (e.g. one held-out building): resample spatial blocks instead
+    block_m: float = 8.0  # block edge (x, z) in metres; storeys split at 2.5 m of height
 
     def validate(self) -> None:
         if self.n_boot < 1:
             raise ValueError(f"n_boot must be >= 1, got {self.n_boot}")
         if not 0.0 < self.level < 1.0:
             raise ValueError(f"level must be in (0, 1), got {self.level}")
+        if self.min_scenes < 1 or self.block_m <= 0:
+            raise ValueError(f"need min_scenes >= 1 and block_m > 0, got {self.min_scenes}, {self.block_m}")
+
+
+STOREY_M = 2.5  # height bin of a spatial block (one storey)
+
+
+def bootstrap_clusters(arrays: Mapping[str, Any], boot: BootstrapConfig) -> tuple[np.ndarray, str]:
+    """Cluster label of every node for the headline bootstrap, and what the clusters are.
+
+    Scenes when the table has at least ``min_scenes`` of them; otherwise spatial blocks
+    (scene, storey, ``block_m`` x ``block_m`` tile), so a single held-out building still gets an
+    interval that respects the correlation of nearby nodes.
+    """
+    scenes = np.asarray(arrays["scene_id"], dtype=object)
+    if len(set(scenes.tolist())) >= boot.min_scenes:
+        return scenes, "scene"
+    pos = np.asarray(arrays["position"], np.float64).reshape(-1, 3)
+    cells = np.floor(pos / np.array([boot.block_m, STOREY_M, boot.block_m])).astype(np.int64)
+    labels = np.array([f"{s}/{a}/{b}/{c}" for s, (a, b, c) in zip(scenes, cells)], dtype=object)
+    return labels, f"spatial block ({boot.block_m:g} m x {boot.block_m:g} m x one storey; fewer than {boot.min_scenes} scenes)"
 
 
 @dataclasses.dataclass
@@ -59,7 +83,7 @@ class Scored:
     label: str
     records: list[NodePrediction]
     contributions: NodeContributions
-    metrics: dict[str, Any]  # waypoint_metrics + ci_scene / ci_node + dcvln_mirror
+    metrics: dict[str, Any]  # waypoint_metrics + ci_cluster / ci_node + dcvln_mirror
 
 
 def _batched(fn, x: np.ndarray, batch_size: int) -> np.ndarray:
@@ -129,10 +153,12 @@ def score_logits(key: str, label: str, arrays: Mapping[str, Any], logits: np.nda
     cells = [r.cells for r in records]
     metrics: dict[str, Any] = {"label": label, **waypoint_metrics(cells, arrays)}
     contrib = node_contributions(cells, arrays)
-    scenes = np.asarray(arrays["scene_id"], dtype=object)
-    metrics["num_scenes"] = int(len(set(scenes.tolist())))
+    clusters, unit = bootstrap_clusters(arrays, boot)
+    metrics["num_scenes"] = int(len(set(np.asarray(arrays["scene_id"], dtype=object).tolist())))
     metrics["ci_level"] = boot.level
-    metrics["ci_scene"] = _ci_dict(bootstrap_metrics(contrib, scenes, HEADLINE_KEYS, boot.n_boot, seed, boot.level))
+    metrics["cluster_unit"] = unit
+    metrics["num_clusters"] = int(len(set(clusters.tolist())))
+    metrics["ci_cluster"] = _ci_dict(bootstrap_metrics(contrib, clusters, HEADLINE_KEYS, boot.n_boot, seed, boot.level))
     metrics["ci_node"] = _ci_dict(bootstrap_metrics(contrib, None, HEADLINE_KEYS, boot.n_boot, seed, boot.level))
     mirror = waypoint_metrics(cells, arrays, dcvln_mirror=True)
     metrics["dcvln_mirror"] = {k: mirror[k] for k in ("chamfer", "hausdorff")}
@@ -144,15 +170,15 @@ def headline(m: Mapping[str, Any]) -> dict[str, float]:
     out: dict[str, float] = {}
     for k in HEADLINE_KEYS:
         out[k] = m[k]
-        out[f"{k}_low"] = m["ci_scene"][k]["low"]
-        out[f"{k}_high"] = m["ci_scene"][k]["high"]
+        out[f"{k}_low"] = m["ci_cluster"][k]["low"]
+        out[f"{k}_high"] = m["ci_cluster"][k]["high"]
     return out
 
 
 def paired_differences(scored: Mapping[str, Scored], pairs: Sequence[tuple[str, str]], arrays: Mapping[str, Any],
                        boot: BootstrapConfig, seed: int, keys: Sequence[str] = ("pct_open", "avg_score")) -> dict:
-    """Scene-bootstrap CIs of ``a - b`` for row pairs (a claim holds only if its CI excludes 0)."""
-    scenes = np.asarray(arrays["scene_id"], dtype=object)
+    """Cluster-bootstrap CIs of ``a - b`` for row pairs (a claim holds only if its CI excludes 0)."""
+    scenes, _ = bootstrap_clusters(arrays, boot)
     out: dict[str, dict] = {}
     for a, b in pairs:
         if a not in scored or b not in scored:
@@ -167,11 +193,11 @@ def paired_differences(scored: Mapping[str, Scored], pairs: Sequence[tuple[str, 
     return out
 
 
-def difference_notes(diffs: Mapping[str, Mapping[str, Mapping[str, Any]]], level: float) -> list[str]:
-    """Markdown lines stating each paired difference with its scene-bootstrap interval."""
+def difference_notes(diffs: Mapping[str, Mapping[str, Mapping[str, Any]]], level: float, unit: str = "scene") -> list[str]:
+    """Markdown lines stating each paired difference with its cluster-bootstrap interval."""
     if not diffs:
         return []
-    lines = [f"Paired differences, scene-bootstrap {100 * level:.0f} % CI (a tie when the interval contains 0):", ""]
+    lines = [f"Paired differences, {100 * level:.0f} % CI resampling {unit}s (a tie when the interval contains 0):", ""]
     for pair, row in diffs.items():
         parts = [f"{k} {v['difference']:+.2f} [{v['low']:+.2f}, {v['high']:+.2f}] ({v['verdict']})" for k, v in row.items()]
         lines.append(f"- {pair}: " + "; ".join(parts))
@@ -229,17 +255,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--k", type=int, default=DecodeConfig.k, help="waypoints per node (NMS top-K)")
     ap.add_argument("--n-boot", type=int, default=BootstrapConfig.n_boot)
     ap.add_argument("--seed", type=int, default=0, help="bootstrap seed")
+    ap.add_argument("--min-scenes", type=int, default=BootstrapConfig.min_scenes,
+                    help="below this many scenes, resample spatial blocks instead of scenes")
+    ap.add_argument("--block-m", type=float, default=BootstrapConfig.block_m, help="spatial block edge, metres")
     args = ap.parse_args(argv)
     decode = dataclasses.replace(DecodeConfig(), k=args.k)
     decode.validate()
-    boot = BootstrapConfig(n_boot=args.n_boot)
+    boot = BootstrapConfig(n_boot=args.n_boot, min_scenes=args.min_scenes, block_m=args.block_m)
     boot.validate()
     result = evaluate_model(args.model, args.table, args.mask, args.input, decode, boot, args.seed,
                             panorama_root=args.panorama_root)
     write_json(args.out, result)
-    ci = result["ci_scene"]
+    ci = result["ci_cluster"]
     print(f"{args.model} on {args.table} ({result['num_nodes']} nodes, {result['num_scenes']} scenes), "
-          f"scene-bootstrap {100 * boot.level:.0f} % CI:")
+          f"{100 * boot.level:.0f} % CI resampling {result['num_clusters']} clusters ({result['cluster_unit']}):")
     for k in HEADLINE_KEYS:
         print(f"  {k}: {result[k]:.3f} [{ci[k]['low']:.3f}, {ci[k]['high']:.3f}]")
     return 0

@@ -7,7 +7,8 @@ compressed with zstd (level 1 by default). Columns:
     position  fixed_size_list<float32>[3]   node foot position, world y-up, metres
     heading   float32                       radians, clockwise from +z (view 0 looks along it)
     depth     fixed_size_list<uint16>[12*H*W] camera-plane z-depth in millimetres, 0 = no hit
-    rgb       fixed_size_list<uint8>[12*h*w*3], null when the file has no RGB
+    rgb       fixed_size_list<uint8>[12*h*w*3], null when the file or that node has no RGB
+              (the render stage stores RGB only for the nodes something reads it for)
 
 Schema metadata (utf-8 JSON under key ``panorama``): ``version``, ``scene_id``, ``depth_shape``
 ``[12, H, W]``, ``rgb_shape`` ``[12, h, w, 3]`` or null, plus free-form ``info`` (embodiment,
@@ -132,19 +133,20 @@ class PanoramaWriter:
         depth_m: np.ndarray,
         rgb: np.ndarray | None = None,
     ) -> None:
-        """Append one node: depth ``(12, H, W)`` metres (0/NaN/inf = no hit), rgb ``(12, h, w, 3)`` uint8."""
+        """Append one node: depth ``(12, H, W)`` metres (0/NaN/inf = no hit), rgb ``(12, h, w, 3)`` uint8
+        or None (a node without RGB, also in a file that has RGB for other nodes)."""
         if self._writer is None:
             raise RuntimeError("PanoramaWriter.add outside its 'with' block")
         depth_m = np.asarray(depth_m)
         if depth_m.shape != self.depth_shape:
             raise ValueError(f"node {node_id}: depth shape {depth_m.shape}, file expects {self.depth_shape}")
         depth_arr = pa.FixedSizeListArray.from_arrays(pa.array(encode_depth(depth_m).ravel()), int(depth_m.size))
-        if self.rgb_shape is not None:
-            if rgb is None or np.shape(rgb) != self.rgb_shape:
+        if self.rgb_shape is not None and rgb is not None:
+            if np.shape(rgb) != self.rgb_shape:
                 raise ValueError(f"node {node_id}: rgb shape {np.shape(rgb)}, file expects {self.rgb_shape}")
             rgb_flat = np.ascontiguousarray(rgb, dtype=np.uint8).ravel()
             rgb_arr = pa.FixedSizeListArray.from_arrays(pa.array(rgb_flat), int(rgb_flat.size))
-        else:
+        else:  # no RGB for this node (or none in the file: a given rgb is ignored, as before)
             rgb_arr = pa.nulls(1, type=self.schema.field("rgb").type)
         pos = np.asarray(position, dtype=np.float32).reshape(3)
         batch = pa.record_batch(
@@ -236,8 +238,12 @@ class PanoramaReader:
         """(12, H, W) float32 camera z-depth in metres of node ``i`` (0 = no hit)."""
         return decode_depth(self.depth_mm(i))
 
+    def has_rgb(self, i: int) -> bool:
+        """Whether node ``i`` has RGB views."""
+        return self.rgb_shape is not None and not self._column(i, "rgb").null_count
+
     def rgb(self, i: int) -> np.ndarray | None:
-        """(12, h, w, 3) uint8 RGB views of node ``i``, or None when the file holds no RGB."""
+        """(12, h, w, 3) uint8 RGB views of node ``i``, or None when the file or the node has none."""
         if self.rgb_shape is None:
             return None
         col = self._column(i, "rgb")

@@ -76,7 +76,7 @@ def _same(a: dict, b: dict) -> None:
     for k in HEADLINE_KEYS + ("delta_signed", "num_nodes", "num_waypoints"):
         assert a[k] == pytest.approx(b[k], abs=1e-9), k
     for k in HEADLINE_KEYS:
-        assert a["ci_scene"][k] == pytest.approx(b["ci_scene"][k]), k
+        assert a["ci_cluster"][k] == pytest.approx(b["ci_cluster"][k]), k
         assert a["ci_node"][k] == pytest.approx(b["ci_node"][k]), k
 
 
@@ -99,6 +99,7 @@ def test_checkpoints_and_reference_match_the_stage(workspace: Path) -> None:
     assert "[" in Path("reports/val.md").read_text().splitlines()[4]  # value [low, high] cells
 
 
+@pytest.mark.slow  # the ONNX (dynamo) export takes ~40 s on 2 cores
 def test_exported_onnx_model_on_a_new_table_matches_the_stage(workspace: Path) -> None:
     from pipeline.export import save_onnx
     from pipeline.model.lightning_module import load_predictor

@@ -112,3 +112,16 @@ def test_paired_difference_is_exact_zero_for_the_same_predictor_and_detects_a_re
     est, lo, hi = bootstrap_difference(c2, contrib, "pct_open", arrays["scene_id"], n_boot=2000, seed=2)
     # (30 open of 40... ) per scene: A 100 vs 100, B 50 vs 0: every draw with a B scene is > 0
     assert est == pytest.approx(25.0) and lo >= 0.0 and hi == pytest.approx(50.0)
+
+
+def test_clusters_are_scenes_or_spatial_blocks_below_min_scenes() -> None:
+    from pipeline.evaluate_model import BootstrapConfig, bootstrap_clusters
+
+    arrays = {"scene_id": np.array(["a", "a", "a", "b", "b"], dtype=object),
+              "position": np.array([[0.5, 0.0, 0.5], [7.0, 0.1, 7.9], [8.5, 0.0, 0.5], [0.5, 3.0, 0.5], [0.5, 0.0, 0.5]])}
+    labels, unit = bootstrap_clusters(arrays, BootstrapConfig(min_scenes=2))
+    assert unit == "scene" and labels.tolist() == ["a", "a", "a", "b", "b"]
+    labels, unit = bootstrap_clusters(arrays, BootstrapConfig(min_scenes=3, block_m=8.0))
+    assert unit.startswith("spatial block")
+    # same 8 m tile and storey -> one block; the next tile, another storey or another scene -> new blocks
+    assert labels[0] == labels[1] and len({labels[0], labels[2], labels[3], labels[4]}) == 4

@@ -13,7 +13,7 @@ from pipeline.io import InputError, read_json, write_json
 INDEX_VERSION = 1
 SCENES_DIR = Path("data/scenes")
 INDEX_PATH = SCENES_DIR / "scenes.json"
-SPLITS = ("train", "val_seen", "val_unseen")
+SPLITS = ("train", "val_seen", "val_unseen", "holdout")  # holdout: real meshes no predictor trains on
 
 
 @dataclasses.dataclass

@@ -94,18 +94,22 @@ def run(params: dict[str, Any], paths: EvalPaths = EvalPaths(), stage_name: str 
     write_json(paths.detail, {
         "table": str(paths.table), "num_nodes": n, "num_scenes": scenes,
         "bootstrap": {**dataclasses.asdict(stage.bootstrap), "seed": seed,
-                      "ci_scene": "percentile CI, scenes resampled with replacement (headline)",
+                      "ci_cluster": "percentile CI, clusters (scenes; spatial blocks below min_scenes scenes) "
+                                  "resampled with replacement (headline)",
                       "ci_node": "percentile CI, nodes resampled with replacement (ignores within-scene correlation)"},
         "rows": {k: s.metrics for k, s in scored.items()},
         "paired_differences": diffs,
         "published_table_iii": {"note": PUBLISHED_NOTE, "rows": PUBLISHED_TABLE_III},
     })
     level = 100 * stage.bootstrap.level
-    notes = [f"Values are `estimate [low, high]`: {level:.0f} % percentile bootstrap over the {scenes} scenes "
-             f"({stage.bootstrap.n_boot} draws; node-resampled CIs in `{paths.detail.name}`).", ""]
+    first = next(iter(scored.values()))
+    unit, clusters = first.metrics["cluster_unit"], first.metrics["num_clusters"]
+    notes = [f"Values are `estimate [low, high]`: {level:.0f} % percentile bootstrap resampling the {clusters} "
+             f"clusters, cluster = {unit} ({stage.bootstrap.n_boot} draws; node-resampled CIs in "
+             f"`{paths.detail.name}`).", ""]
     table = format_table_markdown({s.label: {**s.metrics, **headline(s.metrics)} for s in scored.values()},
                                   title=f"Waypoint predictors on {paths.name} ({n} nodes, {scenes} scenes)",
-                                  notes=notes + difference_notes(diffs, stage.bootstrap.level))
+                                  notes=notes + difference_notes(diffs, stage.bootstrap.level, unit.split(" (")[0]))
     write_text(paths.table_md, table + "\n")
     if n and stage.figure_nodes > 0:
         from pipeline.viz.predictions import save_prediction_figures
@@ -115,9 +119,9 @@ def run(params: dict[str, Any], paths: EvalPaths = EvalPaths(), stage_name: str 
         save_prediction_figures(paths.figures, arrays, {s.label: [r.cells for r in s.records] for s in scored.values()}, idx)
     _log_mlflow(scored, diffs, stage, paths, stage_name)
     print(table)
-    print_summary(stage_name, {k: f"%Open {s.metrics['pct_open']:.1f} [{s.metrics['ci_scene']['pct_open']['low']:.1f}, "
-                                  f"{s.metrics['ci_scene']['pct_open']['high']:.1f}], Avg_Score {s.metrics['avg_score']:.2f} "
-                                  f"[{s.metrics['ci_scene']['avg_score']['low']:.2f}, {s.metrics['ci_scene']['avg_score']['high']:.2f}]"
+    print_summary(stage_name, {k: f"%Open {s.metrics['pct_open']:.1f} [{s.metrics['ci_cluster']['pct_open']['low']:.1f}, "
+                                  f"{s.metrics['ci_cluster']['pct_open']['high']:.1f}], Avg_Score {s.metrics['avg_score']:.2f} "
+                                  f"[{s.metrics['ci_cluster']['avg_score']['low']:.2f}, {s.metrics['ci_cluster']['avg_score']['high']:.2f}]"
                                for k, s in scored.items()})
     return scored
 
@@ -141,7 +145,7 @@ def _log_mlflow(scored: dict[str, Scored], diffs: dict, stage: EvaluateStage, pa
         for key, s in scored.items():
             m = s.metrics
             vals = {f"{key}/{k}": v for k, v in m.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
-            for kind in ("ci_scene", "ci_node"):
+            for kind in ("ci_cluster", "ci_node"):
                 for metric, ci in m[kind].items():
                     vals[f"{key}/{metric}_{kind}_low"] = ci["low"]
                     vals[f"{key}/{metric}_{kind}_high"] = ci["high"]

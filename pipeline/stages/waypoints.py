@@ -1,5 +1,6 @@
 """Stage ``waypoints``: DC-VLN ground-truth heatmaps + both obstacle maps -> the waypoint
-table data/waypoints/<split>.parquet; obstacle-map quality -> reports/obstacle_maps.json;
+table data/waypoints/<split>.parquet; obstacle-map quality -> reports/obstacle_maps.json (headline,
+DVC metrics) and reports/obstacle_maps_detail.json (full);
 sample-node figures -> reports/figures/waypoints/."""
 
 from __future__ import annotations
@@ -7,24 +8,24 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-import numpy as np
-
 from pipeline.graph import read_graphs
 from pipeline.heatmap import DROP_LOW_CONFIDENCE, HeatmapConfig, scene_ground_truth, to_waypoint_record
 from pipeline.io import atomic_path, write_json
-from pipeline.metrics.obstacle_quality import AgreementCounter, reachable_cells, sloped_cells
+from pipeline.metrics.obstacle_quality import AgreementCounter, headline, reachable_cells, sloped_cells
 from pipeline.navigability import NavigabilityModel
 from pipeline.panorama_store import panorama_path
 from pipeline.params import build, section
 from pipeline.scenes.index import read_index
 from pipeline.scenes.mesh import load_scene, raycasting_scene
-from pipeline.stages.common import derived_seed, global_seed, print_summary, progress, stage_params, timed
+from pipeline.stages.common import global_seed, print_summary, progress, stage_params, timed
 from pipeline.stages.navigability import nav_path
 from pipeline.stages.obstacle_maps import read_obstacle_maps
+from pipeline.stages.render import figure_candidates
 from pipeline.waypoint_table import write_waypoint_table
 
 WAYPOINTS_DIR = Path("data/waypoints")
 QUALITY_PATH = Path("reports/obstacle_maps.json")
+QUALITY_DETAIL_PATH = Path("reports/obstacle_maps_detail.json")
 FIGURES_DIR = Path("reports/figures/waypoints")
 MAPS = ("gradient", "height")
 
@@ -42,6 +43,7 @@ def _scene_records(entry, graph, split: str, stage: WaypointsStage, counters: di
     mesh = load_scene(entry.folder)
     rc = raycasting_scene(mesh)
     kept, dropped = scene_ground_truth(graph, nav.first_collision_distance, stage.node_heading, stage.heatmap)
+    kept = {n: gt for n, gt in kept.items() if n in maps}  # nodes without a panorama (render.max_nodes_per_scene)
     pano = str(panorama_path("data/panoramas", entry.scene_id))
     order = list(maps)
     records = []
@@ -83,12 +85,14 @@ def main() -> None:
 
             rows = write_waypoint_table(tmp / f"{split}.parquet", scenes())
             report["splits"][split] = {"nodes_kept": rows, "nodes_dropped": dropped_total}
-            _figures(split, samples, stage.figure_nodes, derived_seed(seed, "waypoint-figures", split))
+            rendered = {s: list(read_obstacle_maps(s)) for s in graphs}
+            _figures(split, samples, figure_candidates(split, rendered, stage.figure_nodes, seed), stage.figure_nodes)
     report["agreement"] = {m: {k: c.summary() for k, c in groups.items()} for m, groups in counters.items()}
     report["definition"] = ("Cells reachable by a map (before its first obstacle per row, that cell included) "
                             "vs DC-VLN's collision-ray open mask; positive class = blocked. "
                             "stairs_ramps: cells whose floor is a stairs/ramp surface.")
-    write_json(QUALITY_PATH, report)
+    write_json(QUALITY_DETAIL_PATH, report)
+    write_json(QUALITY_PATH, headline(report))
     g, h = report["agreement"]["gradient"], report["agreement"]["height"]
     print_summary("waypoints", {
         **{f"{s} nodes": v["nodes_kept"] for s, v in report["splits"].items()},
@@ -98,16 +102,17 @@ def main() -> None:
     })
 
 
-def _figures(split: str, samples: list, count: int, seed: int) -> None:
+def _figures(split: str, samples: list, candidates: list[tuple[str, str]], count: int) -> None:
+    """Figures of the first ``count`` candidates (render.figure_candidates: they have RGB) that kept a GT."""
     if not samples or count <= 0:
         return
     from pipeline.panorama_store import PanoramaReader
     from pipeline.viz.heatmap import plot_node_figure, save_figure
     from pipeline.viz.panorama import save_node_figure
 
-    rng = np.random.default_rng(seed)
-    for i in sorted(rng.choice(len(samples), size=min(count, len(samples)), replace=False)):
-        scene_id, node_id, gt, grad, hgt, nav = samples[i]
+    by_key = {(s[0], s[1]): s for s in samples}
+    for key in [c for c in candidates if c in by_key][:count]:
+        scene_id, node_id, gt, grad, hgt, nav = by_key[key]
         stem = FIGURES_DIR / f"{split}_{scene_id}_{node_id}"
         with PanoramaReader(panorama_path("data/panoramas", scene_id)) as reader:
             j = reader.index(node_id)
