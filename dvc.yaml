@@ -291,6 +291,34 @@ stages:
       - reports/export.json:
           cache: false
 
+  episodes:
+    cmd: python -m pipeline.stages.episodes
+    deps:
+      - pipeline/stages/episodes.py
+      - pipeline/stages/common.py
+      - pipeline/nav
+      - pipeline/graph.py
+      - pipeline/navigability.py
+      - pipeline/viz/episodes.py
+      - pipeline/viz/topdown.py
+      - pipeline/scenes
+      - pipeline/conventions.py
+      - pipeline/io.py
+      - pipeline/params.py
+      - data/scenes
+      - data/navigability
+      - data/graphs
+    params:
+      - seed
+      - embodiment
+      - episodes
+    outs:
+      - data/episodes
+      - reports/figures/episodes
+    metrics:
+      - reports/episode_stats.json:
+          cache: false
+
   nav_reference:
     cmd: python -m pipeline.stages.nav_reference
     deps:

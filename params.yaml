@@ -153,6 +153,30 @@ export:
   parity_nodes: 64
   config: {example_batch: 2, max_batch: 4096, parity_batches: [1, 7], atol: 1.0e-4}
 
+episodes:                   # R2R-like episodes with generated instructions (pipeline/nav/episode_gen.py, instructions.py)
+  counts: {train: 200, val_unseen: 200}   # per split, spread evenly over the split's scenes
+  workers: 2
+  reference: ../shared/data/r2r_ce/val_unseen/val_unseen.json.gz   # statistics beside R2R-CE ("" = none)
+  figures: true
+  paths:
+    path_nodes: [4, 7]        # R2R: 4-7 nodes (val_unseen mean 5.9)
+    geodesic_range: [5.0, 20.0]
+    spacing: 0.25             # dense gt locations, VLN-CE forward step
+    heading_step: 30.0        # start headings: multiples of 30 deg (R2R-CE v1-3)
+    goal_radius: 3.0
+    episodes_per_goal: 2      # episodes sharing one goal node (one geodesic field per goal)
+    max_candidates: 5000
+  instructions:               # camera_height comes from the embodiment
+    visibility_range: 5.0     # m: a landmark further away is not "seen"
+    visibility_fov: 200.0     # deg around the walking direction (ahead and sides)
+    pass_distance: 2.0        # m: landmarks this close to a leg are "passed"
+    stop_distance: 2.0        # m: a landmark this close to the goal names the stop
+    turn_threshold: 60.0      # deg: smaller heading changes are not turns
+    slight_turn: 75.0
+    around_turn: 150.0
+    landmark_prob: 0.75
+    min_leg: 1.5
+
 nav_env:                    # shared by every stage that runs navigation episodes (VLN-CE settings)
   max_steps: 500            # low-level actions per episode, STOP included
   success_distance: 3.0     # m: SR / OSR / nDTW threshold

@@ -463,8 +463,9 @@ def describe_path(
             seen = vis[m].any(axis=0)
             close = horiz[m].min(axis=0)
             cand = [j for j in np.argsort(close, kind="stable") if seen[j] and close[j] <= config.pass_distance and j not in used]
+            stop_cat = lm[stop_idx].category if stop_idx is not None else None
             fresh = [j for j in cand if lm[j].category not in used_cats]
-            pick = (fresh or cand or [None])[0]
+            pick = (fresh or [j for j in cand if lm[j].category != stop_cat] or [None])[0]
             if pick is not None:
                 used.add(int(pick))
                 used_cats.add(lm[pick].category)
@@ -558,7 +559,9 @@ def _leg_phrase(
             text = _pick(rng, ("walk down {r}", "go along {r}", "follow {r}")).format(r=_room(rng, rooms[0]))
             tokens["room_to"] = rooms[0]
     plain = "room_to" not in tokens and not leg.connector
-    named = bool(leg.landmark) and (rng.random() < cfg.landmark_prob or (plain and leg.length >= cfg.quiet_leg))
+    # one detail per leg is what annotators give: a room change usually stands alone
+    chance = cfg.landmark_prob if plain else cfg.landmark_prob * 0.4
+    named = bool(leg.landmark) and (rng.random() < chance or (plain and leg.length >= cfg.quiet_leg))
     if named:
         tokens["landmark"] = leg.landmark
         text += _pick(rng, (" past {l}", ", passing {l}", " by {l}", " and go past {l}")).format(l=_lm(rng, leg.landmark))
@@ -569,13 +572,14 @@ def _leg_phrase(
     return text, tokens
 
 
-def _stop_phrase(rng: np.random.Generator, d: PathDescription) -> tuple[str, dict]:
+def _stop_phrase(rng: np.random.Generator, d: PathDescription, entered: str | None = None) -> tuple[str, dict]:
+    """The stop clause; ``entered`` is the room the last leg walked into (not repeated)."""
     tokens: dict[str, Any] = {"type": "stop"}
     if d.stop_landmark:
         tokens["landmark"] = d.stop_landmark
         text = _pick(rng, ("stop next to {l}", "wait by {l}", "stop in front of {l}", "stop beside {l}",
                            "stop near {l}")).format(l=_lm(rng, d.stop_landmark))
-        if d.stop_room and rng.random() < 0.6:
+        if d.stop_room and d.stop_room != entered and rng.random() < 0.6:
             tokens["room"] = d.stop_room
             text += " in " + _room(rng, d.stop_room)
         return text, tokens
@@ -611,7 +615,9 @@ def generate_instruction(
             prev_room = leg.rooms[-1]
         if leg.turn:
             clauses.append((_turn_phrase(rng, leg.turn), {"type": "turn", "turn": leg.turn}))
-    clauses.append(_stop_phrase(rng, desc))
+    moves = [tok for _, tok in clauses if tok.get("type") == "move"]
+    entered = moves[-1].get("room_to") if moves else None
+    clauses.append(_stop_phrase(rng, desc, entered))
     # join clauses into sentences of one to three clauses with varied connectors
     sentences: list[str] = []
     current: list[str] = []

@@ -1,0 +1,203 @@
+"""Stage ``episodes``: R2R-like VLN episodes with generated instructions per split.
+
+Writes ``data/episodes/<split>.json.gz`` + ``<split>_gt.json.gz`` (VLN-CE R2R-CE format,
+:func:`pipeline.nav.episodes.write_episodes`), ``reports/episode_stats.json`` (per split, beside
+R2R-CE val_unseen measured from ``episodes.reference`` with the same code) and histograms plus
+one example episode per split under ``reports/figures/episodes/``.
+
+Counts per split (``episodes.counts``) are spread evenly over the split's scenes: each scene
+first gets an equal share; scenes that run out of valid paths leave their deficit to scenes
+that still have some (generation is prefix-stable: asking a scene for more episodes keeps the
+first ones). Each scene draws from ``derived_seed(seed, "episodes", split, scene_id)``; scenes
+run in ``episodes.workers`` processes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline.graph import read_graphs
+from pipeline.io import InputError, atomic_path, write_json
+from pipeline.nav.episode_gen import EpisodeGenConfig, generate_episodes, round_robin
+from pipeline.nav.episode_stats import episode_statistics, reference_statistics, words
+from pipeline.nav.episodes import Episode, write_episodes
+from pipeline.nav.instructions import InstructionConfig
+from pipeline.params import build, embodiment, section
+from pipeline.scenes.index import read_index, scenes_by_split
+from pipeline.stages.common import derived_seed, global_seed, print_summary, progress, stage_params, timed
+
+EPISODES_DIR = Path("data/episodes")
+GRAPHS_DIR = Path("data/graphs")
+STATS_PATH = Path("reports/episode_stats.json")
+FIGURES_DIR = Path("reports/figures/episodes")
+
+
+@dataclasses.dataclass(frozen=True)
+class EpisodesStage:
+    """params.yaml ``episodes``: counts per split, workers, the R2R-CE reference file,
+    path sampling (``paths``: :class:`EpisodeGenConfig`) and instruction settings
+    (``instructions``: :class:`InstructionConfig` without ``camera_height``, which comes from
+    the embodiment)."""
+
+    counts: dict = dataclasses.field(default_factory=lambda: {"train": 200, "val_unseen": 200})
+    workers: int = 2
+    reference: str = "../shared/data/r2r_ce/val_unseen/val_unseen.json.gz"
+    figures: bool = True
+    paths: EpisodeGenConfig = EpisodeGenConfig()
+    instructions: dict = dataclasses.field(default_factory=dict)
+
+    def validate(self) -> None:
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
+        for split, n in self.counts.items():
+            if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+                raise ValueError(f"counts.{split} must be a non-negative integer, got {n!r}")
+        if "camera_height" in self.instructions:
+            raise ValueError("instructions.camera_height comes from the embodiment; remove it here")
+
+
+def _scene_job(job: tuple[str, str, Any, int, int, EpisodeGenConfig, InstructionConfig]) -> tuple[str, list[Episode], bool]:
+    """Episodes of one scene (runs in a worker): (scene_id, episodes, label_free)."""
+    from pipeline.nav.instructions import SceneSemantics
+    from pipeline.nav.scene import NavScene
+
+    split, scene_id, graph, count, seed, gen_cfg, icfg = job
+    scene = NavScene.load(scene_id)
+    sem = SceneSemantics(scene.mesh, icfg.object_samples, scene.face_instance)
+    rng = np.random.default_rng(seed)
+    eps = generate_episodes(graph, scene, gen_cfg, rng, count, icfg, sem)
+    return scene_id, eps, sem.label_free
+
+
+def _run_jobs(jobs: list, workers: int, desc: str) -> list:
+    if workers == 1 or len(jobs) <= 1:
+        return [_scene_job(j) for j in progress(jobs, desc, len(jobs))]
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
+        return list(progress(pool.map(_scene_job, jobs), desc, len(jobs)))
+
+
+def split_episodes(
+    split: str, scene_ids: list[str], graphs: dict, total: int, seed: int,
+    gen_cfg: EpisodeGenConfig, icfg: InstructionConfig, workers: int,
+) -> tuple[list[Episode], set[str]]:
+    """``total`` episodes over the split's scenes (see the module docstring); returns them,
+    renumbered 1..N, and the label-free scene ids."""
+    n = len(scene_ids)
+    asked = {sid: total // n + (1 if i < total % n else 0) for i, sid in enumerate(scene_ids)}
+    got: dict[str, list[Episode]] = {}
+    free: set[str] = set()
+    todo = [sid for sid in scene_ids if asked[sid] > 0]
+    while todo:
+        jobs = [(split, sid, graphs[sid], asked[sid], derived_seed(seed, "episodes", split, sid), gen_cfg, icfg)
+                for sid in todo]
+        for sid, eps, label_free in _run_jobs(jobs, workers, f"episodes {split}"):
+            got[sid] = eps
+            if label_free:
+                free.add(sid)
+        deficit = total - sum(len(got.get(s, [])) for s in scene_ids)
+        more = [s for s in scene_ids if s in got and len(got[s]) == asked[s]]
+        if deficit <= 0 or not more:
+            break
+        for s in more:
+            asked[s] += int(math.ceil(deficit / len(more)))
+        todo = more
+    eps = round_robin([iter(got.get(s, [])) for s in scene_ids], total)
+    for i, ep in enumerate(eps, start=1):
+        ep.episode_id = str(i)
+        ep.trajectory_id = str(i)
+    return eps, free
+
+
+def _figures(by_split: dict[str, list[Episode]], reference_path: Path | None) -> list[str]:
+    from pipeline.nav.episodes import read_episodes
+    from pipeline.nav.scene import NavScene
+    from pipeline.viz.episodes import plot_example, plot_histograms
+
+    written = []
+    ref = read_episodes(reference_path) if reference_path is not None else []
+    label = "R2R-CE val_unseen"
+    plot_histograms({s: [e.geodesic_distance for e in eps] for s, eps in by_split.items()},
+                    [e.geodesic_distance for e in ref], label, "geodesic start -> goal (m)",
+                    FIGURES_DIR / "geodesic.png", np.arange(0.0, 24.5, 1.0))
+    plot_histograms({s: [words(e.instruction) for e in eps] for s, eps in by_split.items()},
+                    [words(e.instruction) for e in ref], label, "instruction words",
+                    FIGURES_DIR / "words.png", np.arange(0, 122, 4))
+    written += [str(FIGURES_DIR / "geodesic.png"), str(FIGURES_DIR / "words.png")]
+    for split, eps in by_split.items():
+        if eps:
+            ep = eps[0]
+            plot_example(NavScene.load(ep.scene_id).nav, ep, FIGURES_DIR / f"example_{split}.png")
+            written.append(str(FIGURES_DIR / f"example_{split}.png"))
+    return written
+
+
+def main() -> None:
+    params = stage_params()
+    stage = build(EpisodesStage, section(params, "episodes"), "episodes")
+    body = embodiment(params)
+    icfg = build(InstructionConfig, {"camera_height": body.camera_height, **stage.instructions}, "episodes.instructions")
+    seed = global_seed(params)
+    by_split_entries = scenes_by_split(read_index())
+    stats: dict[str, Any] = {}
+    by_split: dict[str, list[Episode]] = {}
+    free_all: set[str] = set()
+    with timed("episodes") as t:
+        for split, total in stage.counts.items():
+            entries = by_split_entries.get(split, [])
+            if not entries:
+                print(f"episodes: split {split!r} has no scenes; writing an empty episode file")
+                by_split[split] = []
+                continue
+            graph_path = GRAPHS_DIR / f"{split}.json"
+            graphs = read_graphs(graph_path)
+            ids = [e.scene_id for e in entries]
+            missing = [s for s in ids if s not in graphs]
+            if missing:
+                raise InputError(f"{graph_path}: no graph for scenes {missing}")
+            eps, free = split_episodes(split, ids, graphs, total, seed, stage.paths, icfg, stage.workers)
+            by_split[split] = eps
+            free_all |= free
+            stats[split] = episode_statistics(eps, free)
+            stats[split]["requested"] = total
+            stats[split]["scenes_in_split"] = len(ids)
+        with atomic_path(EPISODES_DIR) as tmp:
+            tmp.mkdir(parents=True)
+            for split, eps in by_split.items():
+                write_episodes(tmp / f"{split}.json.gz", tmp / f"{split}_gt.json.gz", eps)
+    ref_path = Path(stage.reference) if stage.reference else None
+    if ref_path is not None and not ref_path.is_file():
+        raise InputError(f"params.yaml: episodes.reference: R2R-CE episode file not found: {ref_path}")
+    if ref_path is not None:
+        stats["r2r_ce_val_unseen"] = reference_statistics(ref_path)
+    figures: list[str] = []
+    if stage.figures:
+        with atomic_path(FIGURES_DIR) as tmp:
+            tmp.mkdir(parents=True)
+        figures = _figures(by_split, ref_path)
+    stats["settings"] = {"embodiment": body.name, "paths": dataclasses.asdict(stage.paths),
+                         "instructions": dataclasses.asdict(icfg), "seconds": round(t.get("seconds", 0.0), 2),
+                         "workers": stage.workers, "figures": figures}
+    write_json(STATS_PATH, stats)
+    rows: dict[str, Any] = {}
+    for split in by_split:
+        s = stats.get(split)
+        if s:
+            rows[split] = (f"{s['episodes']} episodes / {s['scenes']} scenes, geodesic median {s['geodesic_m']['median']:.2f} m, "
+                           f"nodes mean {s['path_nodes']['mean']:.2f}, words mean {s['words']['mean']:.1f}, "
+                           f"landmarks {s['share_with_landmarks']}, label-free scenes {s['label_free_scenes']}")
+    if "r2r_ce_val_unseen" in stats:
+        r = stats["r2r_ce_val_unseen"]
+        rows["R2R-CE val_unseen"] = (f"{r['episodes']} episodes, geodesic median {r['geodesic_m']['median']:.2f} m, "
+                                     f"nodes mean {r['path_nodes']['mean']:.2f}, words mean {r['words']['mean']:.1f}")
+    rows["seconds"] = t.get("seconds", 0.0)
+    print_summary("episodes", rows)
+
+
+if __name__ == "__main__":
+    main()
