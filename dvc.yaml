@@ -37,7 +37,9 @@ stages:
     deps:
       - pipeline/stages/graphs.py
       - pipeline/stages/common.py
+      - pipeline/stages/navigability.py
       - pipeline/graph.py
+      - pipeline/graph_stats.py
       - pipeline/navigability.py
       - pipeline/viz/topdown.py
       - pipeline/scenes
@@ -52,6 +54,8 @@ stages:
     outs:
       - data/graphs
       - reports/figures/topdown
+      - reports/graph_stats_detail.json:
+          cache: false
     metrics:
       - reports/graph_stats.json:
           cache: false
@@ -126,6 +130,8 @@ stages:
     outs:
       - data/waypoints
       - reports/figures/waypoints
+      - reports/obstacle_maps_detail.json:
+          cache: false
     metrics:
       - reports/obstacle_maps.json:
           cache: false
@@ -153,6 +159,8 @@ stages:
         - models/${item}/best.ckpt
         - models/${item}/last.ckpt
         - reports/training/${item}/metrics.csv:
+            cache: false
+        - reports/training/${item}/run.json:
             cache: false
       metrics:
         - reports/training/${item}/summary.json:
@@ -287,6 +295,8 @@ stages:
       - export
     outs:
       - models/export
+      - reports/export_detail.json:
+          cache: false
     metrics:
       - reports/export.json:
           cache: false

@@ -85,3 +85,18 @@ class AgreementCounter:
             "blocked_recall": ratio(c["tp"], c["tp"] + c["fn"]),
             "open_iou": ratio(c["tn"], c["tn"] + c["fp"] + c["fn"]),
         }
+
+
+# Numbers compared across experiments (the DVC metrics file reports/obstacle_maps.json): per map,
+# accuracy on all cells and accuracy and blocked IoU on stairs/ramp cells, where the maps differ.
+HEADLINE = (("all", "accuracy"), ("stairs_ramps", "accuracy"), ("stairs_ramps", "blocked_iou"))
+
+
+def headline(report: dict) -> dict:
+    """The headline of a full quality report (``{"splits": {split: {"nodes_kept", ...}},
+    "agreement": {map: {group: AgreementCounter.summary()}}}``): ``{"nodes_kept": {split: n},
+    map: {"<group>_<measure>": value}}``."""
+    out: dict = {"nodes_kept": {s: v["nodes_kept"] for s, v in report.get("splits", {}).items()}}
+    for name, groups in report.get("agreement", {}).items():
+        out[name] = {f"{g}_{m}": groups[g][m] for g, m in HEADLINE if g in groups}
+    return out

@@ -1,6 +1,6 @@
 """Stage ``export``: the best obstacle-map checkpoint -> models/export/predictor.{pt2,onnx}
-(dynamic batch), with eager-vs-exported parity recorded in reports/export.json (DVC metrics)
-and the artifacts logged to MLflow."""
+(dynamic batch), with eager-vs-exported parity: the headline in reports/export.json (DVC
+metrics), the full record in reports/export_detail.json; the artifacts are logged to MLflow."""
 
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ from pipeline.waypoint_table import load_waypoint_arrays
 
 EXPORT_DIR = Path("models/export")
 METRICS_PATH = Path("reports/export.json")
+DETAIL_PATH = Path("reports/export_detail.json")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -36,7 +37,8 @@ def main() -> None:
     maps = np.asarray(load_waypoint_arrays("data/waypoints/val_unseen.parquet")["obstacle_gradient"][: stage.parity_nodes], np.float32)
     result = export_model(model, EXPORT_DIR, stage.config, real_maps=maps if len(maps) else None)
     result["checkpoint"] = str(ckpt)
-    write_json(METRICS_PATH, result)
+    write_json(DETAIL_PATH, result)
+    write_json(METRICS_PATH, headline(result))
     import mlflow
 
     mlflow.set_tracking_uri(tracking_uri())
@@ -45,10 +47,20 @@ def main() -> None:
         mlflow.set_tags({"stage": "export", "dvc_exp_name": os.environ.get("DVC_EXP_NAME", "")})
         for k, v in _flat(result.get("parity", {}), "parity").items():
             mlflow.log_metric(k, v)
-        for f in (EXPORT_DIR / "predictor.pt2", EXPORT_DIR / "predictor.onnx", ckpt, METRICS_PATH):
+        for f in (EXPORT_DIR / "predictor.pt2", EXPORT_DIR / "predictor.onnx", ckpt, DETAIL_PATH):
             mlflow.log_artifact(str(f))
     print_summary("export", {"pt2": result["pt2_path"], "onnx": result["onnx_path"],
                              **{k: v for k, v in _flat(result.get("parity", {}), "parity").items()}})
+
+
+def headline(result: dict) -> dict:
+    """The DVC metrics of an export: parity ok, the largest eager-vs-exported differences and
+    the parameter count."""
+    parity = result.get("parity", {})
+    out = {k: parity[k] for k in ("ok", "max_abs_diff_pt2", "max_abs_diff_onnx") if k in parity}
+    if "num_parameters" in result:
+        out["num_parameters"] = result["num_parameters"]
+    return out
 
 
 def _flat(d: dict, prefix: str) -> dict[str, float]:

@@ -2,7 +2,9 @@
 
 Generated over each scene's navigability model (default), or imported from MP3D
 connectivity files / DC-VLN graphs for real MP3D meshes. Also writes graph statistics beside
-DC-VLN's (same code) to reports/graph_stats.json and one top-down figure per scene.
+DC-VLN's (same code): the headline numbers to reports/graph_stats.json (DVC metrics), the
+full report (per split, per scene, the reference) to reports/graph_stats_detail.json; and one
+top-down figure per scene.
 """
 
 from __future__ import annotations
@@ -13,8 +15,9 @@ from typing import Literal
 
 import numpy as np
 
-from pipeline.graph import (GraphConfig, generate_graph, graph_statistics, read_dcvln_graph,
-                            read_dcvln_graphs, read_mp3d_connectivity, write_graphs)
+from pipeline.graph import (GraphConfig, generate_graph, read_dcvln_graph, read_dcvln_graphs,
+                            read_mp3d_connectivity, write_graphs)
+from pipeline.graph_stats import graph_statistics, headline_statistics
 from pipeline.io import InputError, atomic_path, write_json
 from pipeline.navigability import NavigabilityModel
 from pipeline.params import build, embodiment, section
@@ -24,6 +27,7 @@ from pipeline.stages.navigability import nav_path
 
 GRAPHS_DIR = Path("data/graphs")
 STATS_PATH = Path("reports/graph_stats.json")
+DETAIL_PATH = Path("reports/graph_stats_detail.json")
 FIGURES_DIR = Path("reports/figures/topdown")
 
 
@@ -41,6 +45,18 @@ def _import_graph(stage: GraphsStage, scene_id: str):
     if stage.source == "mp3d_connectivity":
         return read_mp3d_connectivity(folder / f"{scene_id}_connectivity.json")
     return read_dcvln_graph(folder / f"{scene_id}.json")
+
+
+def headline(stats: dict) -> dict:
+    """The DVC metrics: pooled headline statistics of our graphs (``ours``), nodes per split,
+    and DC-VLN's reference graphs (``dcvln_mp3d``, when found)."""
+    out = {"ours": headline_statistics(stats["all"]),
+           "nodes_by_split": {k: v["nodes"] for k, v in stats.items() if k not in ("all", "reference_dcvln_mp3d")}}
+    ref = stats.get("reference_dcvln_mp3d", {})
+    if "nodes" in ref:
+        out["dcvln_mp3d"] = headline_statistics(ref, ("nodes", "degree_mean", "degree_median", "edge_length_median",
+                                                      "edge_length_p5", "edge_length_p95"))
+    return out
 
 
 def main() -> None:
@@ -83,7 +99,8 @@ def main() -> None:
         stats["reference_dcvln_mp3d"] = graph_statistics(read_dcvln_graphs(ref_dir))
     else:
         stats["reference_dcvln_mp3d"] = {"note": f"reference graphs not found at {ref_dir}"}
-    write_json(STATS_PATH, stats)
+    write_json(DETAIL_PATH, stats)
+    write_json(STATS_PATH, headline(stats))
     a = stats["all"]
     print_summary("graphs", {
         "scenes": len(entries), "nodes": a.get("nodes"), "edges": a.get("edges"),

@@ -22,6 +22,9 @@ from pipeline.stages.common import derived_seed, global_seed, print_summary, sta
 
 MODELS_DIR = Path("models")
 WAYPOINTS_DIR = Path("data/waypoints")
+# The DVC metrics of a training run (reports/training/<variant>/summary.json); everything else
+# the run reports goes to run.json beside it.
+SUMMARY_KEYS = ("epoch", "val_avg_score", "val_open")
 
 
 def deep_merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
@@ -59,10 +62,16 @@ def main(argv: list[str] | None = None) -> None:
     run_name = f"{os.environ.get('DVC_EXP_NAME') or 'workspace'}:{variant}"
     result = train_predictor(cfg, WAYPOINTS_DIR / "train.parquet", WAYPOINTS_DIR / "val_unseen.parquet",
                              MODELS_DIR / variant, tracking_uri(), run_name)
-    summary = {k.replace("/", "_"): v for k, v in result["metrics"].items()}
-    summary["mlflow_run_id"] = result["run_id"]
-    write_json(Path(cfg.csv_dir) / variant / "summary.json", summary)
-    print_summary(f"train {variant}", summary)
+    run = {k.replace("/", "_"): v for k, v in result["metrics"].items()}
+    run["mlflow_run_id"] = result["run_id"]
+    write_json(Path(cfg.csv_dir) / variant / "run.json", run)
+    write_json(Path(cfg.csv_dir) / variant / "summary.json", run_summary(run))
+    print_summary(f"train {variant}", run)
+
+
+def run_summary(run: dict[str, Any]) -> dict[str, Any]:
+    """The few numbers of a training run compared across experiments (``SUMMARY_KEYS``)."""
+    return {k: run[k] for k in SUMMARY_KEYS if k in run}
 
 
 if __name__ == "__main__":
