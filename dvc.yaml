@@ -219,6 +219,7 @@ stages:
       - pipeline/scenes
       - pipeline/navigability.py
       - pipeline/graph.py
+      - pipeline/graph_stats.py
       - pipeline/render.py
       - pipeline/panorama_store.py
       - pipeline/obstacle_map.py
