@@ -185,8 +185,7 @@ def test_hospital_two_levels(shared_data) -> None:
     from pipeline.scenes.mesh import import_mesh_file
 
     path = shared_data / "meshes" / "hospital_two_floors_collision.glb"
-    if not path.is_file():
-        pytest.skip(f"missing {path}")
+    assert path.is_file(), f"missing {path} (part of ../shared/data)"
     mesh = import_mesh_file(path, up_axis="z")
     nav = NavigabilityModel.build(mesh, NavConfig(require_ceiling=True))  # timing: benchmarks/bench_foundation.py
     h = nav.heights[nav.navigable]
