@@ -127,3 +127,81 @@ def test_summary_and_table_layout(tmp_path):
     assert "| Method | NE↓ | OSR↑ | SR↑ | SPL↑ | nDTW↑ | episodes |" in md
     assert "| ours | 0.50 [0.5, 0.5] | 100.0 [100.0, 100.0] | 100.0 [100.0, 100.0]" in md
     assert "`official`" in md and "`waypoint`" in md
+
+
+# ----------------------------------------------------------------------------- the stage on a real mesh
+
+def _dense(poly: np.ndarray, step: float = 0.25) -> np.ndarray:
+    seg = np.linalg.norm(np.diff(poly, axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    s = np.arange(0.0, cum[-1] + 1e-9, step)
+    s = np.append(s, cum[-1]) if s[-1] < cum[-1] - 1e-9 else s
+    return np.stack([np.interp(s, cum, poly[:, k]) for k in range(3)], axis=1)
+
+
+def write_vlnce_episodes(root: Path, scene_id: str, n: int, seed: int) -> tuple[Path, Path]:
+    """A small R2R-CE episode pair (``mp3d/<scan>/<scan>.glb`` scene paths) on the scene's floor."""
+    from pipeline.nav.episodes import Episode, write_episodes
+    from pipeline.nav.geodesic import path_length, shortest_path
+    from pipeline.navigability import NavigabilityModel
+
+    nav = NavigabilityModel.load(root / f"data/navigability/{scene_id}.npz")
+    pts = nav.navigable_points()
+    rng = np.random.default_rng(seed)
+    eps = []
+    while len(eps) < n:
+        a, b = pts[rng.integers(len(pts))], pts[rng.integers(len(pts))]
+        path = shortest_path(nav, a, b)
+        if len(path) < 2 or not 3.0 <= path_length(path) <= 7.0:
+            continue
+        heading = float(np.arctan2(b[0] - a[0], b[2] - a[2]) % (2 * np.pi))
+        eps.append(Episode(str(len(eps) + 1), scene_id, a, heading, b, "Walk forward about 4 metres and stop.", path,
+                           _dense(path), path_length(path), extra={"scene_id_raw": f"mp3d/{scene_id}/{scene_id}.glb"}))
+    ep_path, gt_path = root / "vlnce/val_unseen.json.gz", root / "vlnce/val_unseen_gt.json.gz"
+    write_episodes(ep_path, gt_path, eps)
+    return ep_path, gt_path
+
+
+def _stage(cmd: list[str], root: Path) -> str:
+    env = dict(os.environ, PYTHONPATH=str(REPO), OWP_NO_PROGRESS="1", MLFLOW_TRACKING_URI=f"sqlite:///{root}/mlflow.db")
+    proc = subprocess.run([sys.executable, "-m", *cmd], cwd=root, env=env, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, f"{cmd} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}"
+    return proc.stdout
+
+
+@pytest.mark.slow
+def test_stage_on_a_real_mesh_with_a_vlnce_episode_file(tmp_path, shared_data):
+    """One params change (nav.episodes_path) runs VLN-CE episodes on an imported real mesh: the scenes and
+    navigability stages import ../shared/data/meshes/simple_room.glb, the test writes an R2R-CE file for it."""
+    import yaml
+
+    root = tmp_path / "ws"
+    root.mkdir()
+    p = yaml.safe_load((REPO / "params.yaml").read_text())
+    p["scenes"]["source"] = "meshes"
+    p["scenes"]["meshes"].update({"dir": str(shared_data / "meshes"), "pattern": "simple_room.glb", "up_axis": "z",
+                                  "splits_by_scene": {"simple_room": "val_unseen"}})
+    p["navigability"]["require_ceiling"] = False
+    p["nav"].update({"waypoint_source": "reference", "figures": 1, "n_boot": 100, "max_episodes": 3})
+    (root / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
+    _stage(["pipeline.stages.scenes"], root)
+    _stage(["pipeline.stages.navigability"], root)
+    ep_path, _ = write_vlnce_episodes(root, "simple_room", 4, seed=3)
+    p["nav"]["episodes_path"] = str(ep_path.relative_to(root))  # the one params change
+    (root / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
+    out = _stage(["pipeline.stages.nav_eval"], root)
+    m = json.loads((root / "reports/nav_metrics.json").read_text())
+    assert m["episodes"] == 3 and m["episodes_in_file"] == 4 and m["scenes"] == 1 and not m["mllm"]
+    assert m["policy"].startswith("grounded (offline heuristic, oracle semantics)")
+    assert m["official"]["ndtw"]["mean"] is not None and 0.0 <= m["official"]["success"]["mean"] <= 1.0
+    recs = read_jsonl(root / "data/nav_eval/episodes.jsonl")
+    assert sorted(r["episode_id"] for r in recs) == sorted({r["episode_id"] for r in recs}) and len(recs) == 3
+    assert all(r["scene_id"] == "simple_room" and len(r["positions"]) > 1 for r in recs)
+    table = (root / "reports/nav_table.md").read_text()
+    assert "| Method | NE↓ | OSR↑ | SR↑ | SPL↑ | nDTW↑ | episodes |" in table and "not an MLLM result" in table
+    assert len(list((root / "reports/figures/nav_eval").glob("*.png"))) == 1
+    # a rerun resumes: nothing is redone
+    first = (root / "data/nav_eval/episodes.jsonl").read_bytes()
+    _stage(["pipeline.stages.nav_eval"], root)
+    assert (root / "data/nav_eval/episodes.jsonl").read_bytes() == first
+    assert "nav_eval" in out
