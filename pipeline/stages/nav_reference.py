@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import textwrap
 from collections import defaultdict
 from pathlib import Path
@@ -115,7 +116,7 @@ def headline(agg: dict[str, dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def _figure(nav_topdown: dict, ep: Episode, agent: str, result: Any, m: dict[str, Any], cfg: NavEnvConfig, folder: Path) -> None:
+def _figure(nav_topdown: Any, ep: Episode, agent: str, result: Any, m: dict[str, Any], cfg: NavEnvConfig, folder: Path) -> None:
     from pipeline.viz.trajectory import plot_episode
 
     ne = "inf" if not math.isfinite(m["official"]["ne"]) else f"{m['official']['ne']:.2f} m"
@@ -124,7 +125,8 @@ def _figure(nav_topdown: dict, ep: Episode, agent: str, result: Any, m: dict[str
                f"{int(m['official']['steps'])} steps | SR official {m['official']['success']:.0f} "
                f"(stop {'yes' if result.stop_called else 'no'}), waypoint {m['waypoint']['success']:.0f}")
     title = f"{ep.scene_id} episode {ep.episode_id}\n" + textwrap.fill(ep.instruction, 90, max_lines=3, placeholder=" ...")
-    plot_episode(nav_topdown, folder / f"{agent}_{ep.episode_id}.png", result.positions, ep.start_position,
+    safe_id = re.sub(r"[^A-Za-z0-9_.-]", "_", ep.episode_id)
+    plot_episode(nav_topdown, folder / f"{agent}_{safe_id}.png", result.positions, ep.start_position,
                  ep.start_heading, ep.goal_position, ep.gt_locations, ep.reference_path, cfg.success_distance,
                  title=title, caption=caption)
 
@@ -154,7 +156,7 @@ def run(
         except (FileNotFoundError, OSError) as exc:
             raise InputError(f"nav_reference: scene {scene_id!r} of the episodes cannot be loaded: {exc}") from exc
         env = NavEnv(scene, body, max_steps=cfg.max_steps)
-        topdown = scene.nav.topdown() if figures_dir is not None and figure_ids else None
+        topdown = scene.nav if figures_dir is not None and figure_ids else None  # level-aware figures
         for ep in by_scene[scene_id]:
             if ep.gt_locations is None:
                 raise InputError(f"nav_reference: episode {ep.episode_id} has no gt locations (nDTW needs them)")

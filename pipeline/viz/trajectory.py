@@ -14,7 +14,8 @@ from typing import Any
 import numpy as np
 
 from pipeline.conventions import heading_to_direction
-from pipeline.viz.topdown import draw_navigability, draw_polyline, new_figure, save_figure, setup_axes
+from pipeline.viz.topdown import (detect_levels, draw_navigability, draw_polyline, level_bands, level_topdown, new_figure,
+                                  save_figure, setup_axes)
 
 AGENT_COLOR = "#d62728"
 REFERENCE_COLOR = "#1f77b4"
@@ -86,8 +87,28 @@ def draw_episode(
                label="goal")
 
 
+def episode_levels(nav: Any, points: list[np.ndarray]) -> list[tuple[dict, str]]:
+    """(topdown, label) per floor level the episode's points touch, for a multi-level ``nav``.
+
+    Levels and bands come from :mod:`pipeline.viz.topdown` (``detect_levels``/``level_bands``);
+    a single-level scene gives one panel with the plain ``nav.topdown()``.
+    """
+    top = nav.topdown()
+    floor = nav.navigable_points()
+    cell = float(nav.config.cell_size)
+    levels = detect_levels(floor, cell_area_m2=cell * cell)
+    if len(levels) < 2:
+        return [(top, "")]
+    ys = np.concatenate([np.asarray(p, dtype=np.float64).reshape(-1, 3)[:, 1] for p in points if p is not None])
+    out = []
+    for k, band in enumerate(level_bands(levels)):
+        if np.any((ys >= band[0]) & (ys < band[1])):
+            out.append((level_topdown(top, floor, band, cell), f"level {k} (floor y = {levels[k]:.2f} m)"))
+    return out or [(top, "")]
+
+
 def plot_episode(
-    topdown: dict,
+    topdown: dict | Any,
     path: str | os.PathLike[str],
     positions: np.ndarray,
     start: np.ndarray,
@@ -99,16 +120,22 @@ def plot_episode(
     title: str = "",
     caption: str = "",
 ) -> None:
-    """One PNG of an episode (``topdown`` = ``NavigabilityModel.topdown()``), written atomically."""
+    """One PNG of an episode, written atomically.
+
+    ``topdown``: ``NavigabilityModel.topdown()`` (one panel), or the ``NavigabilityModel`` itself:
+    then one panel per floor level the episode touches (the whole path drawn on each), so the
+    floor of another storey does not hide this one's walls.
+    """
     g = np.asarray(goal, dtype=np.float64).reshape(1, 3)
     circle = np.array([[g[0, 0] - success_distance, g[0, 1], g[0, 2] - success_distance],
                        [g[0, 0] + success_distance, g[0, 1], g[0, 2] + success_distance]])
-    extent = episode_extent(topdown, [positions, np.asarray(start).reshape(1, 3), g, reference, circle])
-    view = {**topdown, "extent": extent}
-    fig, axes = new_figure(view, title or None, width_in=6.0)
-    ax = axes[0]
-    draw_navigability(ax, crop_topdown(topdown, extent))
-    draw_episode(ax, positions, start, start_heading, goal, reference, reference_nodes, success_distance)
-    setup_axes(ax, extent, caption or None)
-    ax.legend(loc="upper right", fontsize=6, framealpha=0.8)
+    pts = [positions, np.asarray(start).reshape(1, 3), g, reference]
+    panels = [(topdown, "")] if isinstance(topdown, dict) else episode_levels(topdown, pts)
+    extent = episode_extent(panels[0][0], pts + [circle])
+    fig, axes = new_figure({**panels[0][0], "extent": extent}, title or None, width_in=6.0, panels=len(panels))
+    for ax, (top, label) in zip(axes, panels):
+        draw_navigability(ax, crop_topdown(top, extent))
+        draw_episode(ax, positions, start, start_heading, goal, reference, reference_nodes, success_distance)
+        setup_axes(ax, extent, " | ".join(t for t in (label, caption) if t) or None)
+    axes[-1].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, framealpha=0.9)
     save_figure(fig, path, dpi=100)
