@@ -56,8 +56,12 @@ def estimate_levels(mesh: SceneMesh, min_area: float = 4.0, separation: float = 
 
 
 def import_scene(path: Path, up_axis: str, scale: float) -> tuple[SceneMesh, dict]:
-    """One real mesh file as a scene and its metadata (levels estimated from the geometry)."""
+    """One real mesh file as a scene and its metadata (levels estimated from the geometry;
+    object labels from the file's node names or HM3D annotations, see pipeline/scenes/labels.py)."""
+    from pipeline.scenes.labels import label_faces
+
     mesh = import_mesh_file(path, up_axis=up_axis, scale=scale)
+    mesh, labels = label_faces(mesh, path, up_axis, scale)
     levels = estimate_levels(mesh)
-    return mesh, {"levels": levels, "has_stairs": False, "has_ramp": False, "kind": "real",
-                  "num_triangles": mesh.num_faces}
+    return mesh, {"levels": levels, "has_stairs": "stairs" in labels["categories"], "has_ramp": "ramp" in labels["categories"],
+                  "kind": "real", "num_triangles": mesh.num_faces, "labels": labels}
