@@ -190,3 +190,28 @@ def test_real_gt_paths_score_perfectly_all_1839():
     _check_gt_scores(eps, scores)
     agg = M.aggregate([s["official"] for s in scores], clusters=[e.scene_id for e in eps], seed=0)
     assert agg["success"]["mean"] == 1.0 and agg["ndtw"]["mean"] == 1.0 and agg["episodes"] == 1839
+
+
+def _brute_dtw(p, r):
+    n, m = len(p), len(r)
+    d = np.full((n + 1, m + 1), np.inf)
+    d[0, 0] = 0.0
+    for i in range(1, n + 1):
+        for j in range(1, m + 1):
+            c = float(np.linalg.norm(p[i - 1] - r[j - 1]))
+            d[i, j] = c + min(d[i - 1, j], d[i, j - 1], d[i - 1, j - 1])
+    return d[n, m]
+
+
+def test_exact_dtw_matches_brute_force_and_bounds_fastdtw():
+    rng = np.random.default_rng(4)
+    for n, m in [(1, 1), (1, 5), (6, 1), (7, 9), (20, 13), (31, 40)]:
+        p = np.cumsum(rng.normal(size=(n, 3)) * 0.3, axis=0)
+        r = np.cumsum(rng.normal(size=(m, 3)) * 0.3, axis=0)
+        exact = M.exact_dtw_distance(p, r)
+        assert exact == pytest.approx(_brute_dtw(p, r), rel=1e-12, abs=1e-12)
+        assert exact <= M.dtw_distance(p, r) + 1e-9  # fastdtw is an approximation from above
+    ref = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0]], dtype=float)
+    assert M.ndtw(ref + [0, 0, 1.0], ref, exact=True) == pytest.approx(math.exp(-1.0 / 3.0))
+    m = M.episode_metrics(line(0, 3), M.euclidean_distance_to(np.array([3.0, 0, 0])), gt_locations=line(0, 3.5))
+    assert m["ndtw_exact"] >= m["ndtw"]

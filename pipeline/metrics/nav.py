@@ -33,7 +33,7 @@ PROTOCOLS = ("official", "waypoint")
 SUCCESS_DISTANCE = 3.0  # metres, VLN-CE SUCCESS / ORACLE_SUCCESS / NDTW
 # Per-episode keys averaged by aggregate(): rates (0/1 per episode) and means.
 RATE_KEYS = ("success", "oracle_success", "stop_called")
-MEAN_KEYS = ("spl", "ndtw", "sdtw", "path_length", "collisions", "collision_rate", "steps")
+MEAN_KEYS = ("spl", "ndtw", "ndtw_exact", "sdtw", "path_length", "collisions", "collision_rate", "steps")
 FINITE_KEYS = ("ne", "oracle_ne")  # may be inf per episode: averaged over finite values, inf counted
 
 
@@ -136,10 +136,38 @@ def dtw_distance(path: np.ndarray, reference: np.ndarray) -> float:
     return float(fastdtw(np.asarray(path, dtype=np.float64), np.asarray(reference, dtype=np.float64), dist=_euclid)[0])
 
 
-def ndtw(positions: np.ndarray, gt_locations: np.ndarray, success_distance: float = SUCCESS_DISTANCE) -> float:
-    """nDTW = exp(-DTW(P, R) / (|R| * d_th)), P the deduplicated positions, R the dense gt path."""
+def exact_dtw_distance(path: np.ndarray, reference: np.ndarray) -> float:
+    """Exact DTW (VLN-CE's ``FDTW: False`` branch) with a 3-D Euclidean step cost (m).
+
+    Row by row: with ``a[j] = c[i, j] + min(D[i-1, j], D[i-1, j-1])`` and ``S`` the running sum of
+    ``c[i, :]``, ``D[i, j] = S[j] + min_{k <= j}(a[k] - S[k])`` (the horizontal moves), so each row
+    is one cumulative minimum.
+    """
+    p = np.asarray(path, dtype=np.float64).reshape(-1, 3)
+    r = np.asarray(reference, dtype=np.float64).reshape(-1, 3)
+    cost = np.linalg.norm(p[:, None, :] - r[None, :, :], axis=2)
+    prev = np.cumsum(cost[0])
+    for i in range(1, len(p)):
+        diag = np.concatenate([[np.inf], prev[:-1]])
+        a = cost[i] + np.minimum(prev, diag)
+        run = np.cumsum(cost[i])
+        prev = run + np.minimum.accumulate(a - run)
+    return float(prev[-1])
+
+
+def ndtw(
+    positions: np.ndarray,
+    gt_locations: np.ndarray,
+    success_distance: float = SUCCESS_DISTANCE,
+    exact: bool = False,
+) -> float:
+    """nDTW = exp(-DTW(P, R) / (|R| * d_th)), P the deduplicated positions, R the dense gt path.
+
+    ``exact=False`` is VLN-CE's default (fastdtw, an upper bound of the exact DTW, so a lower nDTW).
+    """
     ref = as_positions(gt_locations)
-    return float(math.exp(-dtw_distance(dedup_positions(positions), ref) / (len(ref) * success_distance)))
+    dtw = exact_dtw_distance if exact else dtw_distance
+    return float(math.exp(-dtw(dedup_positions(positions), ref) / (len(ref) * success_distance)))
 
 
 def sdtw(success_value: float, ndtw_value: float) -> float:
@@ -187,12 +215,14 @@ def episode_metrics_all(
     d = goal_distances(positions, distance_to_goal)
     tl = path_length(positions)
     nd = None if gt_locations is None else ndtw(positions, gt_locations, success_distance)
+    nd_exact = None if gt_locations is None else ndtw(positions, gt_locations, success_distance, exact=True)
     common = {
         "ne": navigation_error(d),
         "oracle_ne": oracle_navigation_error(d),
         "start_distance": float(d[0]),
         "path_length": tl,
         "ndtw": nd,
+        "ndtw_exact": nd_exact,  # exact DTW beside VLN-CE's fastdtw (reference §7.6: log both)
         "steps": float(n_steps),
         "stop_called": float(stop),
         **collisions(count, positions),

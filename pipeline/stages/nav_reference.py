@@ -49,7 +49,7 @@ AGENTS = {
 }
 # Per-protocol numbers in the DVC metrics file; the rest are protocol-free.
 PROTOCOL_KEYS = ("success", "oracle_success", "spl", "sdtw")
-SHARED_KEYS = ("ne", "ndtw", "path_length", "steps", "collision_rate", "stop_called")
+SHARED_KEYS = ("ne", "ndtw", "ndtw_exact", "path_length", "steps", "collision_rate", "stop_called")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,7 +91,8 @@ def episode_record(ep: Episode, agent: str, result: Any, metrics: dict[str, dict
     """Per-episode detail (JSON-safe: an infinite NE becomes null with ``ne_infinite: true``)."""
     first = metrics[PROTOCOLS[0]]
     shared = {k: _finite_or_none(first[k]) for k in ("ne", "oracle_ne", "start_distance", "path_length", "ndtw",
-                                                   "steps", "stop_called", "collisions", "collision_rate")}
+                                                   "ndtw_exact", "steps", "stop_called", "collisions",
+                                                   "collision_rate")}
     return {
         "episode_id": ep.episode_id,
         "scene_id": ep.scene_id,
