@@ -16,7 +16,9 @@ Habitat's y-up metres are our world frame unchanged; ``start_rotation`` becomes 
 :func:`pipeline.conventions.heading_from_quaternion`. The writer emits the same format (gzip JSON,
 written atomically with a zero gzip mtime so that equal episodes give equal bytes); fields of
 :attr:`Episode.extra` that VLN-CE has no slot for go into the episode's free ``info`` dict, so that
-habitat's attrs-based loaders still read the file.
+habitat's attrs-based loaders still read the file. The reader keeps ``instruction_text`` (what a
+language model reads), not the files' ``instruction_tokens``; the writer tokenises the text
+against a vocabulary it builds from the written instructions (R2R-CE shape).
 """
 
 from __future__ import annotations
