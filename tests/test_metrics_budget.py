@@ -68,7 +68,8 @@ def test_other_headlines_are_small() -> None:
               "dynamic_batch": {"min": 1, "max": 9},
               "parity": {"pt2": {"random_b1": 0.0, "real_b7": 0.0}, "onnx": {"random_b1": 0.0, "real_b7": 0.0},
                          "max_abs_diff_pt2": 1e-7, "max_abs_diff_onnx": 2e-7, "atol": 1e-4, "ok": True}}
-    assert export_headline(export) == {"ok": True, "max_abs_diff_pt2": 1e-7, "max_abs_diff_onnx": 2e-7, "num_parameters": 3}
+    assert export_headline(export) == {"parity_ok": True, "parity_max_abs_diff_pt2": 1e-7,
+                                      "parity_max_abs_diff_onnx": 2e-7, "num_parameters": 3}
     run = {"epoch": 3.0, "val_avg_score": 1.2, "val_open": 0.9, "val_loss": 5.0, "val_num_waypoints": 5.0,
            "train_seconds": 12.0, "mlflow_run_id": "abc"}
     assert run_summary(run) == {"epoch": 3.0, "val_avg_score": 1.2, "val_open": 0.9} and len(SUMMARY_KEYS) == 3
