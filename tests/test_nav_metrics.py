@@ -215,3 +215,15 @@ def test_exact_dtw_matches_brute_force_and_bounds_fastdtw():
     assert M.ndtw(ref + [0, 0, 1.0], ref, exact=True) == pytest.approx(math.exp(-1.0 / 3.0))
     m = M.episode_metrics(line(0, 3), M.euclidean_distance_to(np.array([3.0, 0, 0])), gt_locations=line(0, 3.5))
     assert m["ndtw_exact"] >= m["ndtw"]
+
+
+def test_goal_distances_expand_repeats():
+    calls = []
+
+    def dist(pts):
+        calls.append(len(pts))
+        return pts[:, 0].copy()
+
+    pos = np.array([[1, 0, 0], [1, 0, 0], [2, 0, 0], [2, 0, 0], [2, 0, 0], [1, 0, 0]], dtype=float)
+    np.testing.assert_array_equal(M.goal_distances(pos, dist), [1, 1, 2, 2, 2, 1])
+    assert calls == [3]

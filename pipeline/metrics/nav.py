@@ -60,13 +60,19 @@ def as_positions(positions: np.ndarray | Sequence[Sequence[float]]) -> np.ndarra
 
 
 def goal_distances(positions: np.ndarray, distance_to_goal: DistanceFn) -> np.ndarray:
-    """Distance to the goal (m) at every position; NaN from the callable is an error, inf allowed."""
-    d = np.asarray(distance_to_goal(as_positions(positions)), dtype=np.float64).reshape(-1)
-    if d.shape[0] != len(positions):
-        raise ValueError(f"distance_to_goal returned {d.shape[0]} values for {len(positions)} points")
+    """Distance to the goal (m) at every position; NaN from the callable is an error, inf allowed.
+
+    The callable is asked once per run of equal consecutive positions (turns do not move the agent).
+    """
+    p = as_positions(positions)
+    new = np.ones(len(p), dtype=bool)
+    new[1:] = np.any(p[1:] != p[:-1], axis=1)
+    d = np.asarray(distance_to_goal(p[new]), dtype=np.float64).reshape(-1)
+    if d.shape[0] != int(new.sum()):
+        raise ValueError(f"distance_to_goal returned {d.shape[0]} values for {int(new.sum())} points")
     if np.any(np.isnan(d)) or np.any(d < 0):
         raise ValueError("distance_to_goal returned NaN or negative distances")
-    return d
+    return d[np.cumsum(new) - 1]
 
 
 def euclidean_distance_to(goal: np.ndarray) -> DistanceFn:
