@@ -109,6 +109,7 @@ waypoints:
 
 train:
   common:
+    seed: null                 # training seed; null = derived from `seed` and the variant name
     loss: mse                  # mse (DC-VLN) | ce | masked_ce: mse measured best (reports/benchmarks/training_choices.json)
     lr: 1.0e-4                 # paper: AdamW, lr 1e-4, batch 32, 30 epochs
     weight_decay: 0.01

@@ -47,7 +47,11 @@ def variant_config(params: dict[str, Any], variant: str) -> TrainConfig:
         raise ParamsError(f"params.yaml: train.variants: no variant {variant!r}; have {sorted(variants)}")
     values = deep_merge(train.get("common", {}), variants[variant])
     values["name"] = variant
-    values["seed"] = derived_seed(global_seed(params), "train", variant) % (2**31)
+    seed = values.get("seed")  # train.common.seed / train.variants.<v>.seed; null = derived per variant
+    if seed is None:
+        values["seed"] = derived_seed(global_seed(params), "train", variant) % (2**31)
+    elif isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ParamsError(f"params.yaml: train.common.seed: expected null or a non-negative integer, got {seed!r}")
     values.setdefault("data", {})["max_depth"] = embodiment(params).max_depth
     return build(TrainConfig, values, f"train.variants.{variant}")
 

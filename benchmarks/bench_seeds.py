@@ -1,0 +1,107 @@
+"""Seed spread of every trained variant: train each with >= 3 training seeds, score the best
+checkpoint on the validation table with the evaluate stage's code, report mean +- sd;
+writes ``reports/benchmarks/seeds.json``.
+
+Settings are the variants of params.yaml (``train.common`` + ``train.variants``) with
+``train.common.seed`` replaced by each seed; metrics are :func:`pipeline.evaluate_model.evaluate_model`
+(decoding of ``evaluate.decode``, mask = the input map, none for depth). Models and MLflow runs go
+to a temporary folder. Full scale (the default tables and epochs) costs about 3 x the three
+``train@`` stages; ``--tiny`` runs the same code on small synthetic tables for one epoch (a smoke
+check of the script, not a result).
+
+Usage: ``python -m benchmarks.bench_seeds [--seeds 0 1 2] [--variants ...] [--epochs N] [--tiny]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.evaluate_model import BootstrapConfig, evaluate_model
+from pipeline.io import write_json
+from pipeline.metrics.waypoint import HEADLINE_KEYS
+from pipeline.model.decoding import DecodeConfig
+from pipeline.params import build, section
+from pipeline.stages.common import stage_params
+from pipeline.stages.train import variant_config
+
+
+def _tiny_tables(root: Path) -> tuple[Path, Path]:
+    from tests.test_model import synthetic_records
+    from pipeline.panorama_store import PanoramaWriter
+    from pipeline.waypoint_table import write_waypoint_table
+
+    rng = np.random.default_rng(0)
+    out = []
+    for split, n, seed in (("train", 48, 1), ("val_unseen", 16, 2)):
+        recs = synthetic_records(n, seed=seed, scene_count=2, panorama=f"data/pano/{split}_{{scene}}.arrow")
+        for s, rs in enumerate(recs):
+            with PanoramaWriter(root / f"data/pano/{split}_scene{s}.arrow", f"scene{s}", (12, 32, 32)) as w:
+                for r in rs:
+                    w.add(r.node_id, r.position, 0.0, rng.uniform(0.5, 5.0, (12, 32, 32)).astype(np.float32))
+        path = root / "data" / f"{split}.parquet"
+        write_waypoint_table(path, recs)
+        out.append(path)
+    return out[0], out[1]
+
+
+def main(argv: list[str] | None = None) -> None:
+    from pipeline.model.train import train_predictor
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--variants", nargs="+", default=None, help="default: every train.variants entry")
+    ap.add_argument("--train", default="data/waypoints/train.parquet")
+    ap.add_argument("--val", default="data/waypoints/val_unseen.parquet")
+    ap.add_argument("--epochs", type=int, default=None, help="default: train.common.epochs")
+    ap.add_argument("--tiny", action="store_true", help="smoke check on small synthetic tables, 1 epoch")
+    ap.add_argument("--out", default="reports/benchmarks/seeds.json")
+    args = ap.parse_args(argv)
+    if len(args.seeds) < 3 and not args.tiny:
+        raise SystemExit("need >= 3 seeds for a spread")
+    os.environ.setdefault("OWP_NO_PROGRESS", "1")
+    params = stage_params()
+    variants = args.variants or list(section(params, "train")["variants"])
+    decode = build(DecodeConfig, section(params, "evaluate").get("decode", {}), "evaluate.decode")
+    results: dict[str, dict] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        train, val, pano_root = Path(args.train), Path(args.val), Path(".")
+        if args.tiny:
+            train, val = _tiny_tables(root)
+            pano_root = root
+        for v in variants:
+            base = variant_config(params, v)
+            epochs = 1 if args.tiny else (args.epochs or base.epochs)
+            runs = []
+            for seed in args.seeds:
+                cfg = dataclasses.replace(base, seed=seed, epochs=epochs, csv_dir=str(root / "csv"),
+                                          data=dataclasses.replace(base.data, panorama_root=str(pano_root)))
+                if args.tiny:
+                    cfg = dataclasses.replace(cfg, obstacle=dataclasses.replace(cfg.obstacle, d_model=16, heads=2, ff=32),
+                                              depth=dataclasses.replace(cfg.depth, depth_size=16, d_model=16, heads=2, ff=32),
+                                              data=dataclasses.replace(cfg.data, depth_size=16))
+                t0 = time.perf_counter()
+                res = train_predictor(cfg, train, val, root / "models" / f"{v}_{seed}", f"sqlite:///{root / 'mlflow.db'}",
+                                      f"seeds:{v}:{seed}")
+                m = evaluate_model(res["best_ckpt"], val, decode=decode, boot=BootstrapConfig(n_boot=1), panorama_root=pano_root)
+                runs.append({"seed": seed, "train_seconds": round(time.perf_counter() - t0, 1),
+                             **{k: m[k] for k in HEADLINE_KEYS}})
+            summary = {k: {"mean": float(np.mean([r[k] for r in runs])),
+                           "sd": float(np.std([r[k] for r in runs], ddof=1)) if len(runs) > 1 else 0.0}
+                       for k in HEADLINE_KEYS}
+            results[v] = {"runs": runs, "summary": summary, "epochs": epochs}
+            print(v, {k: f"{s['mean']:.3f} +- {s['sd']:.3f}" for k, s in summary.items()})
+    write_json(args.out, {"tiny_smoke_check": bool(args.tiny), "seeds": args.seeds, "train": str(args.train),
+                          "val": str(args.val), "decode": dataclasses.asdict(decode), "variants": results,
+                          "note": "sd = sample standard deviation over seeds (ddof 1)"})
+
+
+if __name__ == "__main__":
+    main()
