@@ -44,8 +44,9 @@ def test_go_to_reaches_target_and_records_every_position(turn: float) -> None:
     first_fwd = res.actions.index("move_forward")
     bearing = direction_to_heading(target[0] - 0.6, target[2] - 0.6)
     assert all(a == "turn_left" for a in res.actions[:first_fwd])  # 0 -> ~301 deg: left
-    resid = (bearing - env.heading + math.pi) % (2 * math.pi) - math.pi
-    assert abs(resid) <= math.radians(turn) / 2 + math.radians(8)
+    aimed = -first_fwd * math.radians(turn)  # the heading after the first turns
+    resid = (bearing - aimed + math.pi) % (2 * math.pi) - math.pi
+    assert abs(resid) <= math.radians(turn) / 2 + 1e-9
     assert fwd.sum() <= math.ceil(np.hypot(3.3, 1.7) / 0.25) + 2
 
 

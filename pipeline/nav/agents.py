@@ -29,33 +29,47 @@ from pipeline.nav.geodesic import GeodesicField
 
 @dataclasses.dataclass
 class OracleAgent:
-    """Shortest-path follower (privileged)."""
+    """Shortest-path follower (privileged).
+
+    The path comes from a wall-averse field (:class:`GeodesicField` with ``wall_margin`` /
+    ``wall_penalty``) string-pulled with ``pull_margin`` m of room to both sides, so that the
+    quantised headings of the controller do not scrape corners (which stops an agent without
+    sliding); the stop test uses the true geodesic.
+    """
 
     stop_radius: float = 0.5  # m (geodesic); must stay well under the 3 m success distance
     leg_actions: int = 120  # controller action cap per path vertex
+    wall_margin: float = 0.5  # m
+    wall_penalty: float = 2.0
+    pull_margin: float = 0.08  # m
+    replans: int = 4  # replanning from the current position after a blocked leg, per episode
     name: str = "oracle"
+
+    def _path(self, env, goal: np.ndarray) -> np.ndarray:
+        safe = GeodesicField.cached(env.nav, goal, self.wall_margin, self.wall_penalty)
+        path = safe.path_from(env.position, self.pull_margin)
+        return path if len(path) else GeodesicField.cached(env.nav, goal).path_from(env.position)
 
     def run(self, env, episode, rng: np.random.Generator | None = None) -> dict:
         goal = np.asarray(episode.goal_position, np.float64).reshape(3)
-        field = GeodesicField(env.nav, goal)
-        path = field.path_from(env.position)
+        field = GeodesicField.cached(env.nav, goal)
+        path = self._path(env, goal)
         if len(path) == 0:
             env.step("stop")
-            return {"path_found": False, "legs_reached": 0, "legs": 0}
-        reached = 0
-        for vertex in path[1:]:
-            if env.done or field.distance(env.position) <= self.stop_radius:
-                break
-            res = go_to(env, vertex, max_actions=min(self.leg_actions, env.steps_left))
+            return {"path_found": False, "legs_reached": 0, "legs": 0, "replans": 0}
+        legs, reached, replans = int(len(path) - 1), 0, 0
+        queue = list(path[1:])
+        while queue and not env.done and field.distance(env.position) > self.stop_radius:
+            res = go_to(env, queue.pop(0), max_actions=min(self.leg_actions, env.steps_left))
             reached += int(res.reached)
-            if not res.reached and res.reason == "blocked":
-                # Replan from here once per blocked leg (sliding may have moved us off the line).
-                path2 = field.path_from(env.position)
-                if len(path2) >= 2 and not env.done:
-                    go_to(env, path2[1], max_actions=min(self.leg_actions, env.steps_left))
+            if not res.reached and res.reason == "blocked" and replans < self.replans:
+                replans += 1
+                fresh = self._path(env, goal)
+                queue = list(fresh[1:])
+                legs += len(queue)
         if not env.done:
             env.step("stop")
-        return {"path_found": True, "legs": int(len(path) - 1), "legs_reached": reached}
+        return {"path_found": True, "legs": legs, "legs_reached": reached, "replans": replans}
 
 
 @dataclasses.dataclass

@@ -6,8 +6,9 @@
    step), it is reached.
 2. Turn toward the target in the shorter direction, ``round(error / turn)`` turn actions, so
    the residual heading error is at most half a turn unit (7.5 deg r2r_ce, 15 deg rxr_ce).
-3. One forward step, then back to 1 (the heading is re-aimed whenever the error exceeds half a
-   turn unit, which keeps long legs on line).
+3. One forward step, then back to 1. After the first step the heading is re-aimed (again to
+   the nearest turn unit) only when the current line would pass the target farther than
+   ``tolerance`` or the target lies behind, which keeps long legs on line without zig-zags.
 4. Recovery when blocked: a forward step that collides without bringing the agent at least
    ``min_progress`` closer starts a bounded sweep: aim ``+1, -1, +2, -2, ...`` turn units off
    the target bearing and step; the first step that makes progress ends the sweep. After
@@ -97,9 +98,14 @@ def go_to(
         bearing = float(direction_to_heading(target[0] - pos[0], target[2] - pos[2]))
         if recover:
             k = (recover + 1) // 2
-            bearing = bearing + (k if recover % 2 == 1 else -k) * turn
-        if not aim(bearing):
-            break
+            if not aim(bearing + (k if recover % 2 == 1 else -k) * turn):
+                break
+        else:
+            err = _signed(bearing - env.heading)
+            # Re-aim after the first step only when the current line would miss the target by
+            # more than the tolerance (or it lies behind): fewer needless zig-zags.
+            if (not actions or abs(err) > math.pi / 2 or dist * abs(math.sin(err)) > tol) and not aim(bearing):
+                break
         res = act("move_forward")
         if res is None:
             break

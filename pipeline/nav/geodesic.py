@@ -123,6 +123,55 @@ def _graph32(nav: NavigabilityModel):
     return graph
 
 
+def _wall_graph(nav: NavigabilityModel, margin: float, penalty: float):
+    """The 32-connected graph with edges near walls made dearer (for paths, not metrics):
+    each edge costs ``length * (1 + penalty * (f(a) + f(b)) / 2)`` with
+    ``f = max(0, 1 - clearance / margin)`` of its end cells (clearance: ``boundary_dist -
+    agent_radius``, m). Symmetric like the base graph; cached per (margin, penalty)."""
+    cache = getattr(nav, "_geodesic_wall", None)
+    if cache is None:
+        cache = nav._geodesic_wall = {}
+    key = (float(margin), float(penalty))
+    if key not in cache:
+        g = _graph32(nav).tocoo()
+        clear = np.r_[np.nan_to_num(nav.boundary_dist.ravel().astype(np.float64), nan=0.0) - nav.config.agent_radius, 0.0]
+        f = np.clip(1.0 - clear / margin, 0.0, 1.0)
+        w = g.data * (1.0 + penalty * 0.5 * (f[g.row] + f[g.col]))
+        from scipy.sparse import coo_matrix
+
+        cache[key] = coo_matrix((w, (g.row, g.col)), shape=g.shape).tocsr()
+    return cache[key]
+
+
+def _clear_segments(nav: NavigabilityModel, a: np.ndarray, b: np.ndarray, margin: float) -> np.ndarray:
+    """(K,) bool: segments ``a -> b`` (K, 3) are walkable, and so are their two copies shifted
+    sideways by +-``margin`` m (room to both sides)."""
+    ok = nav.segments_traversable(a, b)
+    if margin > 0:
+        d = b[:, [0, 2]] - a[:, [0, 2]]
+        side = np.stack([-d[:, 1], np.zeros(len(d)), d[:, 0]], axis=1)
+        side /= np.maximum(np.linalg.norm(side, axis=1, keepdims=True), 1e-12)
+        for sgn in (1.0, -1.0):
+            ok &= nav.segments_traversable(a + sgn * margin * side, b + sgn * margin * side)
+    return ok
+
+
+def _pull(nav: NavigabilityModel, pts: np.ndarray, margin: float, window: int = 128) -> np.ndarray:
+    """Greedy string pulling of a polyline keeping ``margin`` m of room to both sides of each
+    shortcut (``NavigabilityModel``'s own string pulling when ``margin`` is 0)."""
+    if margin <= 0:
+        return nav._string_pull(pts, window)
+    keep, i = [0], 0
+    while i < len(pts) - 1:
+        cand = np.arange(i + 1, min(len(pts), i + 1 + window))
+        ok = _clear_segments(nav, np.repeat(pts[i : i + 1], len(cand), axis=0), pts[cand], margin)
+        good = np.flatnonzero(ok)
+        j = int(cand[good[-1]]) if len(good) else i + 1
+        keep.append(j)
+        i = j
+    return pts[keep]
+
+
 def _window_cells(nav: NavigabilityModel, points: np.ndarray, half: int) -> tuple[np.ndarray, np.ndarray]:
     """For (N, 3) points: the (N, K, 3) centres of the cells of a (2 half + 1)^2 window around
     each point (on the surface nearest the point's height) and their (N, K) flat node ids
@@ -146,9 +195,15 @@ def _window_cells(nav: NavigabilityModel, points: np.ndarray, half: int) -> tupl
 
 
 class GeodesicField:
-    """Walking distance (m) from any point to one goal over ``nav``'s navigable surfaces."""
+    """Walking distance (m) from any point to one goal over ``nav``'s navigable surfaces.
 
-    def __init__(self, nav: NavigabilityModel, goal: np.ndarray) -> None:
+    With ``wall_margin > 0`` the field runs over :func:`_wall_graph` (edges within
+    ``wall_margin`` m of walls up to ``1 + wall_penalty`` times dearer): its values are then a
+    comfort-weighted length, meant for :meth:`path_from` (paths that keep off walls where the
+    room allows), not for metrics.
+    """
+
+    def __init__(self, nav: NavigabilityModel, goal: np.ndarray, wall_margin: float = 0.0, wall_penalty: float = 0.0) -> None:
         from scipy.sparse import csr_matrix
         from scipy.sparse.csgraph import dijkstra
 
@@ -170,13 +225,15 @@ class GeodesicField:
             ok = (ids >= 0) & (np.linalg.norm(cand - g, axis=1) <= OFF_NAV_GOAL_RADIUS)
             cand, ids = cand[ok], ids[ok]
         n = nav.heights.size
+        self.wall_margin = float(wall_margin)
+        self._penalty = float(wall_penalty)
         self.dist = np.full(n, np.inf)
         self._seeds = set(ids.tolist()) if self.goal_navigable else set()
         if len(ids):
             seed_d = np.linalg.norm(cand - g, axis=1)
             # The graph is symmetric, so distances from the goal are distances to it. The spare
             # last node gets edges to the seeds (its CSR row is the last, so they append).
-            g = _graph32(nav)
+            g = _wall_graph(nav, wall_margin, wall_penalty) if wall_margin > 0 else _graph32(nav)
             order = np.argsort(ids)
             indptr = g.indptr.copy()
             indptr[-1] = g.nnz + len(ids)
@@ -184,6 +241,23 @@ class GeodesicField:
                 (np.r_[g.data, np.maximum(seed_d[order], 1e-12)], np.r_[g.indices, ids[order]], indptr), shape=g.shape
             )
             self.dist = dijkstra(full, directed=True, indices=n, return_predecessors=False)[:n]
+
+    @classmethod
+    def cached(
+        cls, nav: NavigabilityModel, goal: np.ndarray, wall_margin: float = 0.0, wall_penalty: float = 0.0, size: int = 8
+    ) -> "GeodesicField":
+        """The field of ``goal`` from a small per-model cache (the ``size`` most recent fields),
+        so an agent and the metrics of one episode share one Dijkstra."""
+        g = tuple(np.asarray(goal, np.float64).reshape(3).tolist())
+        key = g + (float(wall_margin), float(wall_penalty))
+        cache = getattr(nav, "_geodesic_fields", None)
+        if cache is None:
+            cache = nav._geodesic_fields = {}
+        field = cache.pop(key, None) or cls(nav, np.asarray(g), wall_margin, wall_penalty)
+        cache[key] = field
+        while len(cache) > size:
+            cache.pop(next(iter(cache)))
+        return field
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """(N, 3) or (3,) foot points -> (N,) or () metres to the goal (0 at the goal, inf where
@@ -215,17 +289,18 @@ class GeodesicField:
         out[on] = best
         return out.reshape(p.shape[:-1])
 
-    def path_from(self, start: np.ndarray) -> np.ndarray:
-        """(P, 3) walkable polyline from ``start`` to the goal along the field (string-pulled
-        by ``NavigabilityModel``); empty (0, 3) when unreachable or off the navigable space."""
+    def path_from(self, start: np.ndarray, pull_margin: float = 0.0) -> np.ndarray:
+        """(P, 3) walkable polyline from ``start`` to the goal along the field, string-pulled
+        (by ``NavigabilityModel`` when ``pull_margin`` is 0, else keeping ``pull_margin`` m of
+        room, see :func:`_pull`); empty (0, 3) when unreachable or off the navigable space."""
         s = np.asarray(start, np.float64).reshape(1, 3)
         if not np.isfinite(self.distance(s)[0]):
             return np.zeros((0, 3))
-        if self.goal_navigable and self.nav.segments_traversable(s, self.goal[None])[0]:
+        if self.goal_navigable and _clear_segments(self.nav, self.nav.snap(s), self.goal[None], pull_margin)[0]:
             return np.concatenate([self.nav.snap(s), self.goal[None]])
         nav = self.nav
         _, h, w = nav.heights.shape
-        graph = _graph32(nav)  # forward edges: walk from node to a neighbour with smaller D
+        graph = _wall_graph(nav, self.wall_margin, self._penalty) if self.wall_margin > 0 else _graph32(nav)
         cand, ids = _window_cells(nav, s, QUERY_WINDOW)
         ok = ids[0] >= 0
         see = np.zeros_like(ok)
@@ -252,7 +327,7 @@ class GeodesicField:
         pts = nav._centre(r, c, layer)
         end = self.goal[None] if self.goal_navigable else nav._centre(r[-1:], c[-1:], layer[-1:])
         pts = np.concatenate([nav.snap(s), pts, end])
-        return nav._string_pull(pts)
+        return _pull(nav, pts, pull_margin)
 
 
 def geodesic_distance(nav: NavigabilityModel, a: np.ndarray, b: np.ndarray) -> float:
