@@ -165,7 +165,7 @@ episodes:                   # R2R-like episodes with generated instructions (pip
     spacing: 0.25             # dense gt locations, VLN-CE forward step
     heading_step: 30.0        # start headings: multiples of 30 deg (R2R-CE v1-3)
     goal_radius: 3.0
-    episodes_per_goal: 2      # episodes sharing one goal node (one geodesic field per goal)
+    episodes_per_goal: 3      # episodes sharing one goal node (one geodesic field per goal)
     max_candidates: 5000
   instructions:               # camera_height comes from the embodiment
     visibility_range: 5.0     # m: a landmark further away is not "seen"

@@ -135,3 +135,25 @@ def test_round_robin_spreads_over_scenes() -> None:
     assert [s for s, _ in out].count("b") == 2
     assert [s for s, _ in out].count("a") in (3, 4) and [s for s, _ in out].count("c") in (3, 4)
     assert len(out) == 9
+
+
+def test_label_free_scene_gets_turn_and_distance_instructions(house) -> None:
+    """The same house with every label removed (an unannotated real mesh): episodes still
+    come, their instructions name no object or room, and they say distances."""
+    import re
+
+    from pipeline.scenes.mesh import SceneMesh
+
+    scene, graph, _ = house
+    m = scene.mesh
+    bare = SceneMesh(m.vertices, m.faces, np.full(m.num_faces, -1), np.full(m.num_faces, -1), m.face_color, [], [])
+    eps = generate_episodes(graph, SimpleNamespace(scene_id="bare", mesh=bare, nav=scene.nav), CFG,
+                            np.random.default_rng(7), 5)
+    assert len(eps) == 5
+    vocab = {"sofa", "couch", "kitchen", "bedroom", "bathroom", "hallway", "table", "chair", "past", "room"}
+    for ep in eps:
+        assert ep.extra["label_free"] and not ep.extra["landmarks"] and not ep.extra["rooms"]
+        words = set(re.findall(r"[a-z]+", ep.instruction.lower()))
+        assert not words & vocab
+        assert re.search(r"\b\d+ (metres|meters|metre|meter)\b", ep.instruction)
+        assert ep.extra["sub_instructions"][-1]["type"] == "stop"

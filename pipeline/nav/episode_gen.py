@@ -58,7 +58,7 @@ class EpisodeGenConfig:
     spacing: float = 0.25
     heading_step: float = 30.0
     goal_radius: float = 3.0
-    episodes_per_goal: int = 2
+    episodes_per_goal: int = 3
     max_candidates: int = 5000
 
     def validate(self) -> None:
@@ -116,13 +116,14 @@ def _route(pred: np.ndarray, s: int, g: int) -> list[int]:
     return out[::-1]
 
 
-def walkable_segments(nav: Any, nodes: np.ndarray) -> list[np.ndarray] | None:
+def walkable_segments(nav: Any, nodes: np.ndarray, straight: np.ndarray | None = None) -> list[np.ndarray] | None:
     """Walkable polyline (P, 3) between each pair of consecutive nodes, or None when one pair
-    has no walkable connection. Straight where the segment is walkable, else the navigability
-    model's shortest path."""
+    has no walkable connection. Straight where the segment is walkable (``straight``: the
+    (K-1,) flags when already known), else the navigability model's shortest path."""
     nodes = np.asarray(nodes, np.float64)
     a, b = nodes[:-1], nodes[1:]
-    straight = nav.segments_traversable(a, b)
+    if straight is None:
+        straight = nav.segments_traversable(a, b)
     out: list[np.ndarray] = []
     for i in range(len(a)):
         if straight[i]:
@@ -190,6 +191,12 @@ def iter_episodes(
     hops = _route_nodes(dist, pred)
     # the route is at least as long as the geodesic: shorter routes can never pass
     valid = np.isfinite(dist) & (dist >= glo - 1e-9) & (hops >= lo) & (hops <= hi) & ~np.eye(n, dtype=bool)
+    # straight walkability of every graph edge, both directions, in one vectorised call
+    index = {k: i for i, k in enumerate(ids)}
+    e = np.array([(index[a], index[b]) for a, b in graph.edges if a in index and b in index], np.int64).reshape(-1, 2)
+    both = np.concatenate([e, e[:, ::-1]])
+    flags = nav.segments_traversable(pos[both[:, 0]], pos[both[:, 1]]) if len(both) else np.zeros(0, bool)
+    straight = {(int(i), int(j)): bool(f) for (i, j), f in zip(both, flags)}
     made = 0
     tried = 0
     for g in rng.permutation(n):
@@ -206,7 +213,9 @@ def iter_episodes(
             route = _route(pred, s, int(g))
             nodes = pos[route]
             geo = float(geo_all[pi])
-            ep = _make_episode(scene, sem, nodes, [ids[i] for i in route], geo, float(dist[s, g]), made, config, icfg, rng)
+            flags = np.array([straight.get((i, j), False) for i, j in zip(route[:-1], route[1:])])
+            ep = _make_episode(scene, sem, nodes, [ids[i] for i in route], geo, float(dist[s, g]), made, config,
+                               icfg, rng, flags)
             if ep is not None:
                 made += 1
                 yield ep
@@ -230,9 +239,10 @@ def _route_nodes(dist: np.ndarray, pred: np.ndarray) -> np.ndarray:
 def _make_episode(
     scene: SceneLike, sem: SceneSemantics, nodes: np.ndarray, node_ids: list[str], geo: float,
     route_length: float, index: int, config: EpisodeGenConfig, icfg: InstructionConfig, rng: np.random.Generator,
+    straight: np.ndarray | None = None,
 ) -> Episode | None:
     """One episode along ``nodes`` (None when two consecutive nodes have no walkable link)."""
-    segments = walkable_segments(scene.nav, nodes)
+    segments = walkable_segments(scene.nav, nodes, straight)
     if segments is None:
         return None
     units = int(round(360.0 / config.heading_step))

@@ -8,12 +8,11 @@ the vocabulary is the number of distinct lower-case word tokens (punctuation exc
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from pipeline.nav.episodes import Episode, read_episodes, tokenize
+from pipeline.nav.episodes import Episode, tokenize
 
 
 def words(text: str) -> int:
@@ -54,12 +53,3 @@ def episode_statistics(episodes: Sequence[Episode], label_free_scenes: Iterable[
         "share_label_free_scenes": len(free & set(scenes)) / len(scenes) if scenes else 0.0,
         "label_free_episodes": sum(e.scene_id in free for e in episodes),
     }
-
-
-def reference_statistics(path: str | Path) -> dict[str, Any]:
-    """The same statistics measured on a VLN-CE episode file (e.g. R2R-CE val_unseen)."""
-    p = Path(path)
-    eps = read_episodes(p)
-    out = episode_statistics(eps)
-    out["source"] = str(p)
-    return out

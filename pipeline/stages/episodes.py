@@ -25,8 +25,8 @@ import numpy as np
 from pipeline.graph import read_graphs
 from pipeline.io import InputError, atomic_path, write_json
 from pipeline.nav.episode_gen import EpisodeGenConfig, generate_episodes, round_robin
-from pipeline.nav.episode_stats import episode_statistics, reference_statistics, words
-from pipeline.nav.episodes import Episode, write_episodes
+from pipeline.nav.episode_stats import episode_statistics, words
+from pipeline.nav.episodes import Episode, read_episodes, write_episodes
 from pipeline.nav.instructions import InstructionConfig
 from pipeline.params import build, embodiment, section
 from pipeline.scenes.index import read_index, scenes_by_split
@@ -114,13 +114,11 @@ def split_episodes(
     return eps, free
 
 
-def _figures(by_split: dict[str, list[Episode]], reference_path: Path | None) -> list[str]:
-    from pipeline.nav.episodes import read_episodes
+def _figures(by_split: dict[str, list[Episode]], ref: list[Episode]) -> list[str]:
     from pipeline.nav.scene import NavScene
     from pipeline.viz.episodes import plot_example, plot_histograms
 
     written = []
-    ref = read_episodes(reference_path) if reference_path is not None else []
     label = "R2R-CE val_unseen"
     plot_histograms({s: [e.geodesic_distance for e in eps] for s, eps in by_split.items()},
                     [e.geodesic_distance for e in ref], label, "geodesic start -> goal (m)",
@@ -173,13 +171,14 @@ def main() -> None:
     ref_path = Path(stage.reference) if stage.reference else None
     if ref_path is not None and not ref_path.is_file():
         raise InputError(f"params.yaml: episodes.reference: R2R-CE episode file not found: {ref_path}")
+    ref_eps = read_episodes(ref_path) if ref_path is not None else []
     if ref_path is not None:
-        stats["r2r_ce_val_unseen"] = reference_statistics(ref_path)
+        stats["r2r_ce_val_unseen"] = dict(episode_statistics(ref_eps), source=str(ref_path))
     figures: list[str] = []
     if stage.figures:
         with atomic_path(FIGURES_DIR) as tmp:
             tmp.mkdir(parents=True)
-        figures = _figures(by_split, ref_path)
+        figures = _figures(by_split, ref_eps)
     stats["settings"] = {"embodiment": body.name, "paths": dataclasses.asdict(stage.paths),
                          "instructions": dataclasses.asdict(icfg), "seconds": round(t.get("seconds", 0.0), 2),
                          "workers": stage.workers, "figures": figures}
