@@ -49,9 +49,10 @@ class Scripted:
 
     name = "scripted"
 
-    def __init__(self, plan, needs_images=True):
+    def __init__(self, plan, needs_images=True, needs_semantics=True):
         self.plan = list(plan)
         self.needs_images = needs_images
+        self.needs_semantics = needs_semantics
         self.states = []
         self.prompts = []
 
@@ -103,6 +104,11 @@ def test_budgets_are_respected(env_and_start):
                                           ReferenceSource(EMB), NavigatorConfig(max_decisions=2), PromptSwitches())
     assert len(steps) == 2 and result.extra["stop_reason"] == "max_decisions" and result.stop_called
     assert all(s["images"] == 0 for s in steps)  # no RGB rendered for a policy without images
+    assert any(o["labels"] for s in steps for o in s["options"])  # oracle labels by default
+    _, steps = run_navigator_episode(make_env(scene), episode(start), Scripted(["first"], needs_semantics=False),
+                                     ReferenceSource(EMB), NavigatorConfig(max_decisions=2), PromptSwitches())
+    assert not any(o["labels"] for s in steps for o in s["options"])  # no oracle pass when not read
+    assert steps[0]["images"] == 4
     result, steps = run_navigator_episode(make_env(scene, max_steps=12), episode(start), Scripted(["first"]),
                                           ReferenceSource(EMB), NavigatorConfig(max_decisions=15), PromptSwitches())
     assert result.steps <= 12 and result.extra["stop_reason"] == "budget"
@@ -153,3 +159,18 @@ def test_an_id_outside_the_prompt_falls_back_to_an_unvisited_option(env_and_star
                                           NavigatorConfig(), PromptSwitches())
     assert steps[0]["fallback"] == "id_not_offered"
     assert steps[0]["action"] == next(o["id"] for o in steps[0]["options"] if not o["visited"])
+
+
+def test_navigator_settings_split_the_shared_nav_section():
+    from pipeline.nav.navigator import navigator_settings
+    from pipeline.params import ParamsError
+
+    nav = {"policy": "grounded", "model": "x", "waypoint_source": "gt_graph", "merge_node": 0.7, "max_decisions": 9,
+           "visit_info": False, "detail": "high"}
+    cfg, src, sw, pc = navigator_settings(nav)
+    assert (cfg.merge_node, cfg.max_decisions, src.waypoint_source, sw.visit_info, sw.topo_graph, pc.detail) == (
+        0.7, 9, "gt_graph", False, True, "high")
+    with pytest.raises(ParamsError):
+        navigator_settings({"merge_node": -1.0})
+    with pytest.raises(ParamsError):
+        navigator_settings({"detail": "ultra"})

@@ -4,7 +4,9 @@ Per high-level step (paper Algorithm 1 and "MLLM-Based Planner"):
 
 1. **Observe** the 12-view panorama at the agent's pose: depth only when GraphUpdate will predict
    (the current node is unvisited and the source reads depth), RGB only when the policy looks at
-   images (``policy.needs_images``, default True), and the ORACLE semantics for the options.
+   images (``policy.needs_images``, default True), and the ORACLE semantics for the option labels
+   unless the policy says it does not read them (``policy.needs_semantics``, default True; an
+   MLLM policy sees only the prompt, and the per-pixel labels are most of the render time).
 2. **GraphUpdate** (:meth:`TopoGraph.update`): at an unvisited node the waypoint source predicts
    world waypoints that the merging module folds into the graph; at a visited node its stored
    neighbours are reused.
@@ -227,6 +229,7 @@ def run_navigator_episode(
     graph = TopoGraph(env.position, MergeConfig(config.merge_node, config.merge_waypoints))
     current, trajectory = 0, [0]
     needs_images = bool(getattr(policy, "needs_images", True))
+    needs_semantics = bool(getattr(policy, "needs_semantics", True))
     records: list[dict] = []
     stop_reason = "max_decisions"
     for step in range(config.max_decisions):
@@ -236,7 +239,7 @@ def run_navigator_episode(
         tm = {k: 0.0 for k in ("render", "obstacle_map", "prediction", "prompt", "policy", "walking")}
         predict = graph.needs_waypoints(current)
         t0 = time.perf_counter()
-        obs = env.observe(rgb=needs_images, semantics=True,
+        obs = env.observe(rgb=needs_images, semantics=needs_semantics,
                           depth=predict and bool(getattr(waypoint_source, "needs_depth", True)))
         tm["render"] = time.perf_counter() - t0
         n_waypoints = None
