@@ -276,8 +276,7 @@ stages:
           cache: false
       - reports/waypoint_metrics_holdout_detail.json:
           cache: false
-    metrics:
-      - reports/waypoint_metrics_holdout.json:
+      - reports/waypoint_metrics_holdout.json:   # not a DVC metric: the metrics budget (tests/test_metrics_budget.py)
           cache: false
 
   export:

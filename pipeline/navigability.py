@@ -77,7 +77,8 @@ _DIR_LUT[DIRS[:, 0] + 1, DIRS[:, 1] + 1] = np.arange(8)
 # Ray-cast heights, normal components and distances are rounded to this grid (m, or unit for
 # normals) before any comparison, so that last-bit differences between machines / Embree code
 # paths cannot move a decision; hits of one ray within one quantum are one surface.
-QUANTUM = 1e-4
+QUANTA_PER_M = 10_000
+QUANTUM = 1.0 / QUANTA_PER_M
 _FACING = 1e-3  # |n_y| (or |n . d|) above this: the face points up / down (toward / away)
 # Heights above a candidate floor, as fractions of agent_height (0.22, 0.67 and 1.12 m for
 # 1.5 m), where horizontal rays test for "inside a solid"; odd values, so that the rays do not
@@ -224,7 +225,7 @@ def _inside_solid(
 
 def _quanta(values: np.ndarray | float) -> np.ndarray:
     """Metres (or unit-vector components) -> int64 multiples of ``QUANTUM`` (0.1 mm)."""
-    return np.rint(np.asarray(values, np.float64) / QUANTUM).astype(np.int64)
+    return np.rint(np.asarray(values, np.float64) * QUANTA_PER_M).astype(np.int64)
 
 
 def _walkable_heights(
@@ -295,7 +296,7 @@ def _walkable_heights(
         ok = loose
     if config.require_ceiling:
         ok &= ~first
-    ys = (yq * QUANTUM).astype(np.float64)
+    ys = yq / QUANTA_PER_M  # the nearest float to each multiple of 0.1 mm
     if oriented and inside is not None and ok.any():
         # Coincident faces reported once (wall top = ceiling bottom, wall bottom = floor top)
         # hide a solid from the vertical rays; horizontal rays find it.
@@ -639,10 +640,14 @@ class NavigabilityModel:
             dt_x = np.where(step_c != 0, self.cell / np.abs(direction[:, 0]), np.inf)
             dt_z = np.where(step_r != 0, self.cell / np.abs(direction[:, 1]), np.inf)
         _, h, w = self.heights.shape
+        # Crossings are compared on the QUANTUM grid: a line through a cell corner (45 degrees
+        # from a cell centre) or ending on a cell edge (axis-aligned, multiples of cs / 2) is an
+        # exact tie whose float outcome would hang on the last bits of sin / cos of the heading.
+        length_q = _quanta(np.minimum(length, 1e9))
         while True:
-            along_x = t_x <= t_z
+            along_x = _quanta(np.minimum(t_x, 1e9)) <= _quanta(np.minimum(t_z, 1e9))
             t_enter = np.where(along_x, t_x, t_z)
-            active = alive & (t_enter < length)
+            active = alive & (_quanta(np.minimum(t_enter, 1e9)) < length_q)
             if not active.any():
                 break
             dr = np.where(along_x, 0, step_r)
@@ -688,7 +693,8 @@ class NavigabilityModel:
         """DC-VLN open space: walk straight from ``origin`` along each heading (radians,
         clockwise from +z, see conventions) in ``step`` m moves with sliding off; return the
         horizontal distance at which the agent is stopped (first non-traversable point along
-        the line), or ``inf`` when all ``max_steps`` moves succeed. (R,) -> (R,) float64.
+        the line, on the ``QUANTUM`` grid), or ``inf`` when all ``max_steps`` moves succeed.
+        (R,) -> (R,) float64.
 
         0 for every heading when the origin is not navigable.
         """
@@ -699,7 +705,9 @@ class NavigabilityModel:
         direction = np.stack([-np.sin(hd), np.cos(hd)], axis=-1)
         start = np.repeat(o[:1, [0, 2]], n, axis=0)
         fail, _, _, _ = self._walk(start, np.repeat(layer, n), direction, np.full(n, step * max_steps))
-        return fail.astype(np.float64)
+        # On the QUANTUM grid: axis-aligned distances land on multiples of cell_size / 2, which
+        # are also distance-bin edges (0.25 m) of the open-space mask built from them.
+        return np.where(np.isfinite(fail), _quanta(np.minimum(fail, 1e9)) / QUANTA_PER_M, fail).astype(np.float64)
 
     def try_step(
         self, position: np.ndarray, heading: float, distance: float, allow_sliding: bool

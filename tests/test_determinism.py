@@ -23,8 +23,8 @@ SEED = 11
 PINNED = {
     "navigable_cells": 32290,
     "navigability_sha256": "2b22ea945fd16ebde6c96ffb0968f172b3365533c2be8bdb6a7c5b0d7d907126",
-    "graph_nodes": 35,
-    "graph_sha256": "d0619dec718004554eccc082092be3f76cc5826ebe0083c97e8f320f95bb37c7",
+    "graph_nodes": 34,
+    "graph_sha256": "e12f4d1a6e6ddb0e46714a8ecf4cf2ac2f48edc32fbf6657a004af9a196d3a2e",
 }
 
 

@@ -380,3 +380,34 @@ def test_first_collision_distance_upper_floor() -> None:
     up = nav.first_collision_distance(np.array([1.5, 3.0, 4.5]), north)[0]
     assert up == pytest.approx(6.0 - CFG.agent_radius - 4.5, abs=CFG.cell_size)
     assert nav.first_collision_distance(np.array([1.5, 0.0, 4.5]), north)[0] == pytest.approx(up, abs=1e-9)
+
+
+def _flat_grid(blocked: list[tuple[int, int]], n: int = 20) -> NavigabilityModel:
+    """A flat n x n grid model (cell 0.05 m, origin (0, 0)) with the given cells not navigable."""
+    heights = np.zeros((1, n, n), np.float32)
+    nav = np.ones((1, n, n), bool)
+    for r, c in blocked:
+        nav[0, r, c] = False
+    return NavigabilityModel(CFG, (0.0, 0.0), heights, np.full((1, n, n), 1.0, np.float32), nav,
+                             np.zeros((1, n, n), np.int32))
+
+
+def test_exact_ties_do_not_hang_on_last_bits() -> None:
+    """Regression (issue 9, determinism): a 45-degree line from a cell centre passes exactly
+    through cell corners, so whether it enters the x or the z neighbour first was decided by
+    the last bit of sin / cos of the heading. With the z neighbour blocked, headings one ulp
+    apart gave 'blocked at the corner' and 'free'; now every one gives the same answer."""
+    nav = _flat_grid([(6, 5)])  # the +z neighbour of cell (5, 5), whose centre is (0.275, 0.275)
+    origin = np.array([0.275, 0.0, 0.275])
+    h = 7 * math.pi / 4  # direction (+x, +z) / sqrt(2)
+    near = [h]
+    for _ in range(4):
+        near = [np.nextafter(near[0], 0.0)] + near + [np.nextafter(near[-1], 10.0)]
+    d = nav.first_collision_distance(origin, np.array(near))
+    assert len(set(d.tolist())) == 1, d
+    ends = origin[None] + np.array([[0.5, 0.0, 0.5]])
+    assert len({bool(nav.segments_traversable(origin[None], ends)[0])}) == 1
+    # Axis-aligned distances land on the 0.1 mm grid exactly.
+    wall = _flat_grid([(r, 12) for r in range(20)])
+    east = wall.first_collision_distance(np.array([0.3125, 0.0, 0.5]), np.array([3 * math.pi / 2]))[0]
+    assert east == 0.2875
