@@ -63,9 +63,13 @@ def main() -> None:
         try:
             from pipeline.stages import episodes as stage
 
-            t0 = time.perf_counter()
+            load = os.getloadavg()[0]
+            c0, t0 = os.times(), time.perf_counter()
             stage.main()
             seconds = time.perf_counter() - t0
+            c1 = os.times()
+            cpu = (c1.user - c0.user) + (c1.system - c0.system) + (c1.children_user - c0.children_user) + (
+                c1.children_system - c0.children_system)
             stats = read_json("reports/episode_stats.json")
         finally:
             os.chdir(old)
@@ -73,13 +77,16 @@ def main() -> None:
     per_episode = seconds / max(s["episodes"], 1)
     result = {
         "houses": args.houses, "episodes": s["episodes"], "workers": params["episodes"]["workers"],
-        "cpu_count": os.cpu_count(), "stage_seconds": round(seconds, 2),
-        "seconds_per_episode": round(per_episode, 4),
+        "cpu_count": os.cpu_count(), "load_average_1min_before": round(load, 2),
+        "stage_seconds": round(seconds, 2), "stage_cpu_seconds": round(cpu, 2),
+        "seconds_per_episode": round(per_episode, 4), "cpu_seconds_per_episode": round(cpu / max(s["episodes"], 1), 4),
         "projected_default_seconds_400_episodes_30_houses": round(per_episode * 400, 1),
+        "projected_default_seconds_400_episodes_2_idle_cores": round(cpu / max(s["episodes"], 1) * 400 / 2, 1),
         "graph_nodes": int(sum(g.num_nodes for g in graphs.values())),
         "words_mean": s["words"]["mean"], "geodesic_median_m": s["geodesic_m"]["median"],
         "path_nodes_mean": s["path_nodes"]["mean"],
-        "note": "stage wall time incl. reading inputs, R2R-CE statistics and figures; machine shared with other jobs",
+        "note": ("stage wall time incl. reading inputs, R2R-CE statistics and figures; the machine is shared with "
+                 "other jobs (see load_average), so the CPU-time projection is the better estimate"),
     }
     write_json(OUT, result)
     print(result)
