@@ -325,8 +325,7 @@ stages:
     outs:
       - data/episodes
       - reports/figures/episodes
-    metrics:
-      - reports/episode_stats.json:
+      - reports/episode_stats.json:   # a plain out, not a DVC metric (the metrics budget of issue 10)
           cache: false
 
   nav_reference:

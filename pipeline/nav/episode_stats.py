@@ -20,10 +20,10 @@ def words(text: str) -> int:
     return len(text.split())
 
 
-def _summary(values: Sequence[float]) -> dict[str, float]:
+def _summary(values: Sequence[float]) -> dict[str, float | None]:
     v = np.asarray(values, np.float64)
-    if not len(v):
-        return {"mean": float("nan"), "median": float("nan"), "p5": float("nan"), "p95": float("nan")}
+    if not len(v):  # None, not NaN: the file stays strict JSON
+        return {"mean": None, "median": None, "p5": None, "p95": None}
     return {"mean": float(v.mean()), "median": float(np.median(v)), "p5": float(np.percentile(v, 5)),
             "p95": float(np.percentile(v, 95))}
 

@@ -186,7 +186,7 @@ def main() -> None:
     rows: dict[str, Any] = {}
     for split in by_split:
         s = stats.get(split)
-        if s:
+        if s and s["episodes"]:
             rows[split] = (f"{s['episodes']} episodes / {s['scenes']} scenes, geodesic median {s['geodesic_m']['median']:.2f} m, "
                            f"nodes mean {s['path_nodes']['mean']:.2f}, words mean {s['words']['mean']:.1f}, "
                            f"landmarks {s['share_with_landmarks']}, label-free scenes {s['label_free_scenes']}")
