@@ -165,11 +165,11 @@ def score_logits(key: str, label: str, arrays: Mapping[str, Any], logits: np.nda
     return Scored(key, label, records, contrib, metrics)
 
 
-def headline(m: Mapping[str, Any]) -> dict[str, float]:
-    """The DVC-metrics view of one row: the five Table III metrics and their scene-CI bounds."""
-    out: dict[str, float] = {}
-    for k in HEADLINE_KEYS:
-        out[k] = m[k]
+def headline(m: Mapping[str, Any], ci_keys: Sequence[str] = HEADLINE_KEYS) -> dict[str, float]:
+    """The compact view of one row: the five Table III metrics, and the cluster-CI bounds
+    ``<k>_low`` / ``<k>_high`` of the metrics in ``ci_keys``."""
+    out: dict[str, float] = {k: m[k] for k in HEADLINE_KEYS}
+    for k in ci_keys:
         out[f"{k}_low"] = m["ci_cluster"][k]["low"]
         out[f"{k}_high"] = m["ci_cluster"][k]["high"]
     return out

@@ -91,11 +91,13 @@ def test_checkpoints_and_reference_match_the_stage(workspace: Path) -> None:
     _same(depth, rows["depth_baseline"])
     _same(_cli("--model", "reference", "--table", str(table)), rows["reference"])
     headline = json.loads(Path("reports/val.json").read_text())
-    assert headline["num_scenes"] == 3 and set(headline["ours_gradient"]) == {
-        f"{k}{s}" for k in HEADLINE_KEYS for s in ("", "_low", "_high")}
-    for k in HEADLINE_KEYS:
+    assert set(headline["ours_gradient"]) == set(HEADLINE_KEYS) | {f"{k}{s}" for k in ("pct_open", "avg_score")
+                                                                   for s in ("_low", "_high")}
+    assert set(headline["ours_no_mask"]) == set(HEADLINE_KEYS)  # CI bounds of every row: detail report
+    for k in ("pct_open", "avg_score"):
         m = headline["depth_baseline"]
         assert m[f"{k}_low"] <= m[k] <= m[f"{k}_high"]
+        assert m[k] == rows["depth_baseline"][k]
     assert "[" in Path("reports/val.md").read_text().splitlines()[4]  # value [low, high] cells
 
 

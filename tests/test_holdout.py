@@ -104,7 +104,7 @@ def test_holdout_stages_on_the_test_room(tmp_path: Path, shared_data: Path, monk
     evaluate_holdout.main()
     metrics = json.loads((tmp_path / "reports/waypoint_metrics_holdout.json").read_text())
     detail = json.loads((tmp_path / "reports/waypoint_metrics_holdout_detail.json").read_text())
-    assert metrics["num_nodes"] == len(arrays["scene_id"]) and metrics["num_scenes"] == 1
+    assert detail["num_nodes"] == len(arrays["scene_id"]) and detail["num_scenes"] == 1
     assert set(metrics) >= {"ours_gradient", "depth_baseline", "reference"}
     row = detail["rows"]["depth_baseline"]
     assert row["cluster_unit"].startswith("spatial block")  # one building: blocks, not one scene

@@ -5,7 +5,8 @@ linear-reachability mask; the same without the mask; our model trained and maske
 fixed-height map; the DC-VLN/ETPNav-style depth-input baseline (no mask, as in DC-VLN); the
 learning-free reference. Every metric carries a percentile bootstrap CI resampling scenes
 (headline) and one resampling nodes (detail). Writes reports/waypoint_metrics.json (DVC metrics:
-the five metrics and their scene-CI bounds per row), reports/waypoint_metrics_detail.json (all
+the five metrics per row, the CI bounds of %Open and Avg_Score for the rows the paper's claims
+compare: :data:`CI_ROWS`), reports/waypoint_metrics_detail.json (all
 metrics, both CIs, paired differences of the paper's claims, DC-VLN-mirror geometry, the
 published rows), reports/waypoint_table.md, data/predictions/val_unseen.parquet and figures;
 logs one MLflow run. :func:`run` does it for any table (the ``evaluate_holdout`` stage).
@@ -65,6 +66,11 @@ ROWS = {
     "depth_baseline": ("Depth input (DC-VLN/ETPNav style)", "depth", None),
     "reference": ("Learning-free reference (free sectors)", None, "obstacle_gradient"),
 }
+# DVC metrics stay within the project's budget (tests/test_metrics_budget.py): every row's five
+# metrics, and CI bounds of the claims' metrics for the rows the claims compare; every CI is in
+# the detail report and the table.
+CI_ROWS = ("ours_gradient", "depth_baseline", "reference")
+CI_KEYS = ("pct_open", "avg_score")
 # the paper's claims as paired differences (obstacle-map input vs depth input; the mask)
 CLAIMS = (("ours_gradient", "depth_baseline"), ("ours_gradient", "ours_no_mask"),
           ("ours_gradient", "ours_fixed_height"), ("ours_gradient", "reference"))
@@ -90,7 +96,7 @@ def run(params: dict[str, Any], paths: EvalPaths = EvalPaths(), stage_name: str 
     write_predictions(paths.predictions, [r for s in scored.values() for r in s.records])
     n = len(arrays["scene_id"])
     scenes = int(len(set(arrays["scene_id"].tolist())))
-    write_json(paths.metrics, {"num_nodes": n, "num_scenes": scenes, **{k: headline(s.metrics) for k, s in scored.items()}})
+    write_json(paths.metrics, {k: headline(s.metrics, CI_KEYS if k in CI_ROWS else ()) for k, s in scored.items()})
     write_json(paths.detail, {
         "table": str(paths.table), "num_nodes": n, "num_scenes": scenes,
         "bootstrap": {**dataclasses.asdict(stage.bootstrap), "seed": seed,
