@@ -185,7 +185,7 @@ nav_env:                    # shared by every stage that runs navigation episode
 nav_reference:              # reference agents on the generated episodes (framing numbers)
   split: val_unseen
   agents: [oracle, random_waypoint, forward_only]
-  max_episodes: 100         # seeded sample of the split (0 = all); 100 episodes ~ +-10 SR points
+  max_episodes: 60          # seeded sample of the split (0 = all); = nav.max_episodes: the same episodes as nav_eval (paired rows)
   figures: 3                # top-down trajectory figures of the first N sampled episodes, per agent
   n_boot: 2000              # bootstrap resamples of scenes per 95 % CI
 

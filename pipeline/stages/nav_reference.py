@@ -58,7 +58,7 @@ class NavReferenceStage:
 
     split: str = "val_unseen"
     agents: tuple[str, ...] = ("oracle", "random_waypoint", "forward_only")
-    max_episodes: int = 100  # a seeded sample of the split (0 = all episodes)
+    max_episodes: int = 60  # a seeded sample of the split (0 = all); equal to nav.max_episodes -> the same episodes as nav_eval
     figures: int = 3  # top-down figures for the first N sampled episodes, per agent
     n_boot: int = 2000  # bootstrap resamples (scenes) per CI
 
