@@ -184,3 +184,15 @@ def test_select_episodes_seeded_sample():
     assert [int(e.episode_id) for e in a] == sorted(int(e.episode_id) for e in a)
     assert a != select_episodes(eps, 10, seed=2)
     assert select_episodes(eps, 0, seed=1) == eps
+
+
+def test_sample_equals_nav_eval_sample():
+    """nav_eval draws its episodes with the same rule and seed: equal counts give the same episodes."""
+    from pipeline.nav.evaluation import select_episodes as eval_select
+    from pipeline.stages.common import derived_seed
+    from pipeline.stages.nav_reference import select_episodes
+
+    eps = [_episode(str(i), [0, 0, 0], 0.0, [[0, 0, 0], [1, 0, 0]]) for i in range(200)]
+    ours = select_episodes(eps, 60, seed=2026)
+    theirs = eval_select(eps, 60, derived_seed(2026, "nav_reference", "sample"))
+    assert [e.episode_id for e in ours] == [e.episode_id for e in theirs]
