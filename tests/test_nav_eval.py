@@ -36,15 +36,22 @@ def _key(monkeypatch):
     monkeypatch.setenv("OPENAI_API_KEY", "sk-test")
 
 
-def test_select_episodes_is_deterministic_and_nested():
+def test_select_episodes_is_deterministic_and_matches_nav_reference():
+    from pipeline.stages.nav_reference import select_episodes as reference_sample
+
     eps = toy_episodes(40)
     a, b = select_episodes(eps, 10, seed=7), select_episodes(eps, 10, seed=7)
     assert [e.episode_id for e in a] == [e.episode_id for e in b]
     assert len(a) == 10 and len({e.scene_id for e in a}) == 2
-    big = {e.episode_id for e in select_episodes(eps, 20, seed=7)}
-    assert {e.episode_id for e in a} <= big
+    assert [int(e.episode_id) for e in a] == sorted(int(e.episode_id) for e in a)  # file order
     assert [e.episode_id for e in select_episodes(eps, 0, seed=7)] == [e.episode_id for e in eps]
     assert {e.episode_id for e in select_episodes(eps, 10, seed=8)} != {e.episode_id for e in a}
+    # the reference agents' stage draws the same sample from the same seed
+    from pipeline.stages.common import derived_seed
+
+    for n in (10, 25):
+        ours = select_episodes(eps, n, derived_seed(2026, "nav_reference", "sample"))
+        assert [e.episode_id for e in ours] == [e.episode_id for e in reference_sample(eps, n, 2026)]
 
 
 def test_run_logs_each_episode_and_resume_skips_finished(tmp_path):
@@ -205,3 +212,19 @@ def test_stage_on_a_real_mesh_with_a_vlnce_episode_file(tmp_path, shared_data):
     _stage(["pipeline.stages.nav_eval"], root)
     assert (root / "data/nav_eval/episodes.jsonl").read_bytes() == first
     assert "nav_eval" in out
+    # the MLLM path: -S nav.policy=openai against the loopback server; a rerun replays at zero cost
+    with FakeOpenAIServer() as srv:
+        p["nav"].update({"policy": "openai", "base_url": srv.base_url, "concurrency": 2, "max_decisions": 3})
+        (root / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
+        _stage(["pipeline.stages.nav_eval"], root)
+        paid = len(srv.chat_requests)
+        m = json.loads((root / "reports/nav_metrics.json").read_text())
+        assert m["mllm"] and m["policy"] == "openai:gpt-5-mini" and m["episodes"] == 3
+        assert m["usage"]["calls"] == paid > 0 and m["usage"]["cost_usd"] > 0
+        assert all("image_url" in json.dumps(r["messages"]) for r in srv.chat_requests)
+        (root / "data/nav_eval/episodes.jsonl").unlink()  # rerun from scratch: every reply from the cache
+        _stage(["pipeline.stages.nav_eval"], root)
+        assert len(srv.chat_requests) == paid
+        m2 = json.loads((root / "reports/nav_metrics.json").read_text())
+        assert m2["usage"]["calls"] == 0 and m2["usage"]["cached"] == paid and m2["usage"]["cost_usd"] == 0.0
+        assert m2["official"] == m["official"]

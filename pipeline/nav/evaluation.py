@@ -2,15 +2,16 @@
 
 * **Episodes** (:func:`load_episodes`): the generated set (``data/episodes/<split>.json.gz`` and
   its ``_gt``) or any VLN-CE R2R-CE / RxR-CE file pair named in params, kept where the scene (the
-  MP3D scan id for real files) exists under ``data/scenes``; :func:`select_episodes` takes a
-  deterministic seeded subset of ``max_episodes``.
+  MP3D scan id for real files) exists under ``data/scenes``; :func:`select_episodes` takes the
+  same seeded subset of ``max_episodes`` as the ``nav_reference`` stage.
 * **Run** (:func:`run_episodes`): a thread pool of ``concurrency`` workers (the API is the
   bottleneck of an MLLM policy; offline policies use one worker). Each finished episode is
   appended to ``episodes.jsonl`` with its step log to ``steps.jsonl`` (one line per decision:
   prompt text, reply, fallback, usage), each line flushed and fsync'd, steps before the episode
   line, so the episode line is the commit record.
 * **Resume**: every record carries the run ``fingerprint`` (policy, model, switches, waypoint
-  source, navigator settings, embodiment, episode file digest: :func:`run_fingerprint`).
+  source, navigator settings, embodiment, episode file and model digests, the library code:
+  :func:`run_fingerprint`).
   Episodes already in ``episodes.jsonl`` with the same fingerprint are skipped; records of
   another fingerprint make the log start afresh; a torn last line (a kill mid-write) and step
   lines of unfinished episodes are dropped (:func:`prepare_logs`). The reply cache replays the
@@ -74,16 +75,17 @@ def load_episodes(episodes_path: str | Path, gt_path: str | Path | None, scene_i
 
 
 def select_episodes(episodes: Sequence[Any], max_episodes: int, seed: int) -> list[Any]:
-    """A deterministic subset of at most ``max_episodes`` (0 = all), in the file's order.
+    """A seeded random subset of at most ``max_episodes`` (0 = all), in the file's order.
 
-    The subset is a seeded random choice, so it spreads over scenes; the same seed and file
-    give the same subset, and a larger ``max_episodes`` keeps the smaller subset's episodes.
+    The same rule and seed as the ``nav_reference`` stage's sample (the stage passes
+    ``derived_seed(seed, "nav_reference", "sample")``), so with equal ``max_episodes`` both stages
+    score exactly the same episodes and the table rows are paired.
     """
-    if max_episodes <= 0 or max_episodes >= len(episodes):
+    if max_episodes <= 0 or len(episodes) <= max_episodes:
         return list(episodes)
-    rank = np.random.default_rng(seed).permutation(len(episodes))
-    keep = set(int(i) for i in np.argsort(rank)[:max_episodes])
-    return [e for i, e in enumerate(episodes) if i in keep]
+    rng = np.random.default_rng(seed)
+    keep = np.sort(rng.choice(len(episodes), size=max_episodes, replace=False))
+    return [episodes[int(i)] for i in keep]
 
 
 def file_digest(*paths: str | Path | None) -> str:
@@ -92,6 +94,15 @@ def file_digest(*paths: str | Path | None) -> str:
     for p in paths:
         if p and Path(p).is_file():
             h.update(Path(p).read_bytes())
+    return h.hexdigest()[:16]
+
+
+def code_digest(root: str | Path = Path(__file__).resolve().parents[1]) -> str:
+    """SHA-256 (16 hex) of the library's Python sources (``pipeline/**/*.py``): a code change is a new run."""
+    h = hashlib.sha256()
+    for p in sorted(Path(root).rglob("*.py")):
+        h.update(str(p.relative_to(root)).encode())
+        h.update(p.read_bytes())
     return h.hexdigest()[:16]
 
 

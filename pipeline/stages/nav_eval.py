@@ -34,6 +34,7 @@ from pipeline.nav.episodes import gt_path_for
 from pipeline.nav.evaluation import (
     NON_RESULT_KEYS,
     PROTOCOLS,
+    code_digest,
     EvalConfig,
     SceneCache,
     file_digest,
@@ -202,7 +203,8 @@ def main() -> None:
     all_eps, counts = load_episodes(ep_path, gt_path, scene_ids, cfg.languages or None)
     if not all_eps:
         raise InputError(f"{ep_path}: no episodes")
-    episodes = select_episodes(all_eps, cfg.max_episodes, derived_seed(seed, "nav_eval", "sample"))
+    # the nav_reference stage's sample (same rule and seed): the table's rows score the same episodes
+    episodes = select_episodes(all_eps, cfg.max_episodes, derived_seed(seed, "nav_reference", "sample"))
 
     from pipeline.model.decoding import DecodeConfig
     from pipeline.nav.waypoint_sources import make_waypoint_source
@@ -217,7 +219,9 @@ def main() -> None:
         "navigator": dataclasses.asdict(nav_cfg), "source": dataclasses.asdict(source_cfg),
         "switches": dataclasses.asdict(switches), "prompt": dataclasses.asdict(prompt_cfg),
         "embodiment": dataclasses.asdict(body), "nav_env": dataclasses.asdict(env_cfg), "seed": seed,
-        "episodes": file_digest(ep_path, gt_path),
+        "episodes": file_digest(ep_path, gt_path), "code": code_digest(),
+        "models": file_digest(*(Path(source_cfg.predictor_path), Path(source_cfg.depth_checkpoint))
+                              if source_cfg.waypoint_source in ("predictor", "depth") else ()),
     }
     fingerprint = run_fingerprint(settings)
     CACHE_DIR.mkdir(parents=True, exist_ok=True)  # a DVC out even when the policy is offline

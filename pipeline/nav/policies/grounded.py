@@ -29,7 +29,10 @@ sub-goal and bias the first decision after the previous one is met (and the firs
    showed when it was an option (remembered, as the History images show it) satisfy sub-goals in
    order; soft sub-goals are skipped when the next hard one is met.
 2. STOP when every sub-goal is met (the final landmark/room is reached) or at the last allowed
-   decision (``max_decisions``).
+   decision (``max_decisions``). A stop object is reached when the current node's view showed it
+   and no option ahead (within 60 deg) still shows it (labels see along a bearing, so the agent
+   approaches until it is beside the object); a stop room after one more step into it when an
+   option ahead stays in the room.
 3. Score each current option: how well its oracle room/labels match the next sub-goals
    (3 / 1.5 / 0.75 for the next three; weakly also a room's typical objects for a room word,
    and the typical room of an object word), the active turn word, a small forward-continuation bias and, **only with VisitInfo
@@ -260,6 +263,7 @@ class _Memory:
     walked: float = 0.0  # metres walked since (straight node-to-node)
     last_node: int | None = None
     progress_step: int = 0  # decision step of the last progress (turn words apply there)
+    final_room_steps: int = 0  # decisions made inside the room the stop clause names
 
 
 def _wrap(a: float) -> float:
@@ -300,6 +304,8 @@ class GroundedPolicy:
             mem.walked += float(np.linalg.norm(np.asarray(b) - np.asarray(a)))
         mem.last_node = state.current
         mem.rooms_since.append(state.current_room)
+        if state.current_room is not None and state.current_room == mem.goals[-1].room:
+            mem.final_room_steps += 1
 
     # ------------------------------------------------------------------ sub-goal tests
     def _met(self, goal: SubGoal, mem: _Memory, state: "NavigatorState") -> bool:
@@ -323,11 +329,23 @@ class GroundedPolicy:
             return sign * dy > self.config.stairs_rise and not further
         if goal.kind == "stop":
             if goal.target is not None:
-                return goal.target in labels and (goal.room is None or room in (None, goal.room))
+                if goal.target not in labels or goal.room not in (None, room) and room is not None:
+                    return False
+                # a node's labels show what lies at or beyond it along its bearing: keep approaching
+                # while an option ahead still shows the object
+                return not self._ahead(state, lambda o: goal.target in (o.labels or []))
             if goal.room is not None:
-                return room == goal.room
+                if room != goal.room:
+                    return False
+                # one step deeper into the room when an option ahead stays in it
+                return mem.final_room_steps >= 2 or not self._ahead(state, lambda o: o.room == goal.room)
             return True  # a bare stop / stairs end: met once the sub-goals before it are
         return False
+
+    def _ahead(self, state: "NavigatorState", pred: Any) -> bool:
+        """Some option within +-60 deg of the heading (unvisited, when VisitInfo is on) satisfies ``pred``."""
+        return any(abs(_wrap(float(o.relative_angle))) <= math.pi / 3 and pred(o)
+                   and not (self.switches.visit_info and o.visited) for o in state.options)
 
     def _advance(self, mem: _Memory, state: "NavigatorState") -> None:
         moved = False
