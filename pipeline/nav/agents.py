@@ -39,7 +39,7 @@ class OracleAgent:
 
     stop_radius: float = 0.5  # m (geodesic); must stay well under the 3 m success distance
     leg_actions: int = 120  # controller action cap per path vertex
-    wall_margin: float = 0.5  # m
+    wall_margin: float = 0.25  # m: under half the narrowest passage, so its centre line is free
     wall_penalty: float = 2.0
     pull_margin: float = 0.08  # m
     replans: int = 4  # replanning from the current position after a blocked leg, per episode
