@@ -148,3 +148,29 @@ def test_source_config_validation():
         build(SourceConfig, {"waypoint_source": "magic"}, "nav")
     with pytest.raises(ValueError):
         make_waypoint_source(SourceConfig(predictor_path="/nonexistent/predictor.onnx"), EMB)
+
+
+@pytest.mark.slow
+def test_exported_predictor_source_gives_reachable_cells_of_its_own_map(room, tmp_path):
+    """A (random-weight) exported ONNX predictor through the real WaypointPredictor: every world
+    waypoint maps back to a linearly reachable cell of the obstacle map it was decoded from."""
+    pytest.importorskip("onnxruntime")
+    from pipeline import conventions as cv
+    from pipeline.export import save_onnx
+    from pipeline.model.decoding import DecodeConfig, linear_reachability_mask
+    from pipeline.obstacle_map import ObstacleConfig
+    from pipeline.model.predictor import ObstaclePredictor, ObstaclePredictorConfig
+    from pipeline.predict import WaypointPredictor
+
+    torch.manual_seed(1)
+    model = ObstaclePredictor(ObstaclePredictorConfig(d_model=16, heads=2, ff=32, layers=1))
+    path = save_onnx(model, tmp_path / "predictor.onnx")
+    src = PredictorSource(WaypointPredictor(path, DecodeConfig(include_first=True), ObstacleConfig()), EMB)
+    mesh, nav = room
+    foot, heading = np.array([4.2, 0.3, 1.4]), 2.0
+    out = src.predict(render_depth(mesh, foot, heading), Pose(foot, heading), nav)
+    assert out.waypoints and out.obstacle_map.shape == (120, 12) and out.obstacle_map.any()
+    reach = linear_reachability_mask(out.obstacle_map, src.predictor.decode_config.include_first)
+    for w in out.waypoints:
+        row, col = cv.world_to_cell(foot[[0, 2]], heading, w.position[[0, 2]])
+        assert col >= 0 and reach[int(row), int(col)]
