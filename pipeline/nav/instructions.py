@@ -65,7 +65,7 @@ LANDMARK_NAMES: dict[str, tuple[str, ...]] = {
 ROOM_NAMES: dict[str, tuple[str, ...]] = {
     "living_room": ("living room", "lounge"), "kitchen": ("kitchen",), "dining_room": ("dining room",),
     "bedroom": ("bedroom",), "bathroom": ("bathroom", "restroom"), "office": ("office", "study"),
-    "hallway": ("hallway", "hall", "corridor"), "stairwell": ("stairwell", "staircase"),
+    "hallway": ("hallway", "hall", "corridor"), "stairwell": ("stairwell", "stair hall"),
 }
 
 
@@ -555,7 +555,7 @@ def _leg_phrase(
     else:
         text = _pick(rng, ("walk forward", "go straight", "continue straight", "head forward", "walk ahead",
                            "keep going straight"))
-        if rooms and rng.random() < 0.5 and rooms[0] in ("hallway", "stairwell"):
+        if rooms and rng.random() < 0.5 and rooms[0] == "hallway":
             text = _pick(rng, ("walk down {r}", "go along {r}", "follow {r}")).format(r=_room(rng, rooms[0]))
             tokens["room_to"] = rooms[0]
     plain = "room_to" not in tokens and not leg.connector
