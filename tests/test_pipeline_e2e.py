@@ -22,6 +22,8 @@ TINY = {
     "waypoints": {"figure_nodes": 1},
     "evaluate": {"figure_nodes": 1},
     "export": {"parity_nodes": 8},
+    # the held-out set: the shared test room (no ceiling), a few nodes
+    "holdout": {"pattern": "simple_room.glb", "max_nodes": 8, "navigability": {"require_ceiling": False}},
 }
 
 
@@ -55,6 +57,7 @@ def make_repo(root: Path, shared_data: Path, overrides: dict) -> tuple[Path, dic
     params["train"]["common"]["depth"].update({"d_model": 16, "ff": 32, "heads": 2, "depth_size": 32})
     params["train"]["common"]["data"].update({"depth_size": 32})
     params["graphs"]["reference_dcvln_dir"] = str(shared_data / "dcvln_graphs")
+    params["holdout"]["dir"] = str(shared_data / "meshes")
     (root / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     env = {**os.environ, "OWP_NO_PROGRESS": "1", "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
            "MLFLOW_TRACKING_URI": f"sqlite:///{root / 'mlflow.db'}", "GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t",
@@ -97,6 +100,18 @@ def test_repro_produces_every_output(tiny_repo):
         assert (root / f"models/{variant}/best.ckpt").is_file()
         assert (root / f"reports/training/{variant}/metrics.csv").is_file()
     assert (root / "data/predictions/val_unseen.parquet").is_file()
+
+
+def test_repro_produces_the_holdout_table(tiny_repo):
+    """The held-out real mesh goes through the data stages and every predictor is scored on it."""
+    root, _ = tiny_repo
+    from pipeline.waypoint_table import load_waypoint_arrays
+
+    arrays = load_waypoint_arrays(root / "data/holdout/data/waypoints/holdout.parquet")
+    assert 0 < len(arrays["scene_id"]) <= 8 and set(arrays["scene_id"]) == {"simple_room"}
+    metrics = json.loads((root / "reports/waypoint_metrics_holdout.json").read_text())
+    assert {"ours_gradient", "depth_baseline", "reference"} <= set(metrics)
+    assert "holdout (real meshes" in (root / "reports/waypoint_table_holdout.md").read_text()
 
 
 def test_mlflow_runs_logged(tiny_repo):
