@@ -101,7 +101,7 @@ ROOM_SYNONYMS: dict[str, tuple[str, ...]] = {
     "bathroom": ("bathroom", "restroom", "washroom", "bath room"),
     "office": ("office", "study", "study room"),
     "hallway": ("hallway", "hall", "corridor", "passage", "hallways"),
-    "stairwell": ("stairwell", "staircase", "stair well"),
+    "stairwell": ("stairwell", "stair well", "stair hall", "landing"),
 }
 # Objects that make a room recognisable in a view (weak evidence for room sub-goals).
 ROOM_OBJECTS: dict[str, tuple[str, ...]] = {
