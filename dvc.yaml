@@ -355,8 +355,7 @@ stages:
       - reports/figures/nav_reference
       - reports/nav_reference_episodes.json:
           cache: false
-    metrics:
-      - reports/nav_reference.json:
+      - reports/nav_reference.json:   # a plain out, not a DVC metric (the metrics budget of issue 10); nav_eval reads it
           cache: false
 
   nav_eval:
