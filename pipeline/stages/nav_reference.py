@@ -9,7 +9,8 @@ navigability model, ``embodiment`` and the shared ``nav_env`` budget) on the epi
 ``pipeline/nav/geodesic.GeodesicField``, and aggregates per agent with percentile-bootstrap 95 %
 CIs that resample scenes (episodes of one scene are not independent).
 
-Writes ``reports/nav_reference.json`` (DVC metrics: a few numbers per agent and protocol),
+Writes ``reports/nav_reference.json`` (headline: a few numbers per agent and protocol; a plain DVC
+out, not a declared metric, for the metrics budget of issue 10; ``nav_eval`` puts it in its table),
 ``reports/nav_reference_episodes.json`` (per-episode detail and the full aggregates) and top-down
 figures of the first ``figures`` episodes per agent in ``reports/figures/nav_reference/``.
 """
@@ -106,7 +107,7 @@ def episode_record(ep: Episode, agent: str, result: Any, metrics: dict[str, dict
 
 
 def headline(agg: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    """The few DVC-metric numbers of one agent: per protocol SR/OSR/SPL/SDTW, then shared means."""
+    """The headline numbers of one agent: per protocol SR/OSR/SPL/SDTW, then shared means."""
     def trio(s: dict[str, float] | None) -> dict[str, float] | None:
         return None if s is None else {"mean": s["mean"], "ci_low": s["ci_low"], "ci_high": s["ci_high"]}
 
