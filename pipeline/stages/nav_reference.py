@@ -48,7 +48,7 @@ AGENTS = {
     "random_waypoint": RandomWaypointAgent,
     "forward_only": ForwardOnlyAgent,
 }
-# Per-protocol numbers in the DVC metrics file; the rest are protocol-free.
+# Per-protocol numbers of the headline file; the rest are protocol-free.
 PROTOCOL_KEYS = ("success", "oracle_success", "spl", "sdtw")
 SHARED_KEYS = ("ne", "ndtw", "ndtw_exact", "path_length", "steps", "collision_rate", "stop_called")
 
