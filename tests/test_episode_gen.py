@@ -157,3 +157,23 @@ def test_label_free_scene_gets_turn_and_distance_instructions(house) -> None:
         assert not words & vocab
         assert re.search(r"\b\d+ (metres|meters|metre|meter)\b", ep.instruction)
         assert ep.extra["sub_instructions"][-1]["type"] == "stop"
+
+
+@pytest.mark.slow
+def test_unlabelled_hospital_gets_episodes(shared_data) -> None:
+    """The real, unlabelled hospital mesh: episodes with turn/distance/stop instructions only."""
+    import re
+
+    from pipeline.scenes.importer import import_scene
+
+    mesh, meta = import_scene(shared_data / "meshes" / "hospital_two_floors_collision.glb", "z", 1.0)
+    assert meta["labels"]["source"] is None
+    nav = NavigabilityModel.build(mesh, NavConfig(require_ceiling=False))
+    graph = generate_graph(nav, GraphConfig(), np.random.default_rng(0))
+    scene = SimpleNamespace(scene_id="hospital", mesh=mesh, nav=nav)
+    eps = generate_episodes(graph, scene, EpisodeGenConfig(), np.random.default_rng(2), 6)
+    assert len(eps) == 6
+    for ep in eps:
+        assert ep.extra["label_free"] and not ep.extra["landmarks"]
+        assert 4 <= len(ep.reference_path) <= 7 and 5.0 <= ep.geodesic_distance <= 20.0
+        assert re.search(r"\b\d+ (metres|meters|metre|meter)\b", ep.instruction)
