@@ -140,3 +140,15 @@ def test_room_lookup() -> None:
     scene = box_room()
     assert scene.room_at(np.array([[1.0, 0.0, 1.0], [9.0, 0.0, 1.0], [1.0, 5.0, 1.0]])).tolist() == [0, -1, -1]
     assert scene.room_info(np.array([2.0, 0.0, 2.0]))["type"] == "living_room"
+
+
+def test_odometry_tracks_displacement_and_turns() -> None:
+    env = NavEnv(box_room(), embodiment())
+    env.reset(np.array([1.0, 0.0, 1.0]), 0.0)
+    for a in ("move_forward", "move_forward", "turn_left", "turn_left", "move_forward"):
+        env.step(a)
+    odo = env.odometry()
+    assert odo["heading_change"] == pytest.approx(-math.radians(30.0))
+    assert odo["distance_travelled"] == pytest.approx(0.75)
+    expected = np.array([0.25 * math.sin(math.radians(30.0)), 0.0, 0.5 + 0.25 * math.cos(math.radians(30.0))])
+    assert np.allclose(odo["displacement"], expected)  # heading -30 deg: forward = (+sin 30, cos 30)

@@ -86,3 +86,12 @@ def test_unreachable_and_off_mesh_are_inf() -> None:
     d = field.distance(np.array([[5.5, 0.0, 1.5], [1.5, 0.0, 2.5], [3.5, 0.0, 1.5], [1.5, 5.0, 1.5]]))
     assert np.isinf(d[0]) and d[1] == pytest.approx(1.0) and np.isinf(d[2]) and np.isinf(d[3])
     assert len(shortest_path(nav, np.array([1.5, 0.0, 1.5]), np.array([5.5, 0.0, 1.5]))) == 0
+
+
+def test_cached_field_is_shared_per_goal() -> None:
+    nav = box_room().nav
+    a = GeodesicField.cached(nav, np.array([1.0, 0.0, 1.0]))
+    assert GeodesicField.cached(nav, np.array([1.0, 0.0, 1.0])) is a
+    assert GeodesicField.cached(nav, np.array([2.0, 0.0, 1.0])) is not a
+    safe = GeodesicField.cached(nav, np.array([1.0, 0.0, 1.0]), wall_margin=0.25, wall_penalty=2.0)
+    assert safe is not a and np.all(safe.dist[np.isfinite(a.dist)] >= a.dist[np.isfinite(a.dist)] - 1e-9)
