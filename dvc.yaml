@@ -370,6 +370,7 @@ stages:
       - pipeline/viz/trajectory.py
       - pipeline/viz/topdown.py
       - pipeline/predict.py
+      - pipeline/graph.py
       - pipeline/obstacle_map.py
       - pipeline/navigability.py
       - pipeline/render.py
