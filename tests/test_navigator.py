@@ -174,3 +174,23 @@ def test_navigator_settings_split_the_shared_nav_section():
         navigator_settings({"merge_node": -1.0})
     with pytest.raises(ParamsError):
         navigator_settings({"detail": "ultra"})
+
+
+def test_option_ids_are_drawn_where_the_views_see_them():
+    from pipeline.nav.camera import Pose
+    from pipeline.nav.navigator import draw_option_ids
+
+    img = np.zeros((48, 48, 3), np.uint8)
+    pose = Pose(np.zeros(3), 0.0)  # looks along +z
+    far_ahead, near_ahead, behind = [0.0, 0.0, 3.0], [0.0, 0.0, 0.6], [0.0, 0.0, -3.0]
+    front = draw_option_ids(img, np.array([far_ahead, near_ahead, behind]), [1, 2, 3], pose, 0, 90.0, 1.25)
+    only_far = draw_option_ids(img, np.array([far_ahead]), [1], pose, 0, 90.0, 1.25)
+    only_near = draw_option_ids(img, np.array([near_ahead]), [2], pose, 0, 90.0, 1.25)
+    # the 3 m floor point projects below the centre (v = 24 + fx * 1.25 / 3 = 34); the 0.6 m one is
+    # below the image bottom, so it is drawn on the bottom edge; the point behind is not drawn
+    assert only_far[34, 24].any() and not only_far[44:, :].any()
+    assert only_near[43:, 20:28].any() and not only_near[:20].any()
+    assert (front == np.maximum(only_far, only_near)).mean() > 0.97
+    back = draw_option_ids(img, np.array([behind]), [3], pose, 6, 90.0, 1.25)  # the back view sees it
+    assert back[34, 24].any()
+    assert not draw_option_ids(img, np.array([behind]), [3], pose, 0, 90.0, 1.25).any()
