@@ -84,7 +84,9 @@ def main() -> None:
         "projected_default_seconds_400_episodes_2_idle_cores": round(cpu / max(s["episodes"], 1) * 400 / 2, 1),
         "graph_nodes": int(sum(g.num_nodes for g in graphs.values())),
         "words_mean": s["words"]["mean"], "geodesic_median_m": s["geodesic_m"]["median"],
-        "path_nodes_mean": s["path_nodes"]["mean"],
+        "path_nodes_mean": s["path_nodes"]["mean"], "vocabulary": s["vocabulary"],
+        "share_with_landmarks": s["share_with_landmarks"],
+        "r2r_ce_val_unseen": {k: stats["r2r_ce_val_unseen"][k] for k in ("geodesic_m", "path_nodes", "words", "vocabulary")},
         "note": ("stage wall time incl. reading inputs, R2R-CE statistics and figures; the machine is shared with "
                  "other jobs (see load_average), so the CPU-time projection is the better estimate"),
     }
