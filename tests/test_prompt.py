@@ -185,3 +185,12 @@ def test_draw_ids_marks_visible_points_only():
     im = np.zeros((60, 80, 3), np.uint8)
     out = draw_ids(im, np.array([[40.5, 30.5], [10.0, 10.0]]), np.array([True, False]), [7, 8])
     assert (out[30, 40] != 0).any() and (out[:20, :20] == 0).all() and (im == 0).all()
+
+
+def test_image_caps_keep_the_most_recent_places():
+    s = hand_state()
+    p = build_prompt(s, config=PromptConfig(max_history_images=1, max_supplementary_images=1))
+    t = texts(p)
+    assert "Place 2 in Image 0:" in t and "Place 3 in Image 1:" in t and "Place 1 in Image 1:" not in t
+    assert "Place 1\nPlace 3, which is corresponding to Image 1" in t  # listed, without its image
+    assert p.num_images == 2 + 4

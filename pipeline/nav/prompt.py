@@ -13,7 +13,9 @@ places and the visited TopoGraph places the agent can plan a path to (when those
 and ``image_url`` parts with base64 JPEG data URLs and a ``detail`` level, each preceded by a
 caption such as ``(front) Places {3, 4} in Image 5:``), the schema, the allowed actions and a
 stable serialisation (:meth:`Prompt.cache_key`) for the reply cache. Images are numbered in the
-order they appear (History, Supplementary Info, then the four option views).
+order they appear (History, Supplementary Info, then the four option views); History shows the
+``max_history_images`` most recent visited places with images, Supplementary Info the
+``max_supplementary_images`` most recently seen ones (all are listed in the text).
 
 Ablations (:class:`PromptSwitches`, paper Tables IV-VI): without VisitInfo, without TopoGraph,
 without Supplementary Info each removes its input, its definition in the system prompt, and the
@@ -315,7 +317,8 @@ def build_prompt(state: NavigatorState, switches: PromptSwitches = PromptSwitche
         b.text(f"VisitInfo: {g.visit_info_text(option_ids)}")
     if switches.supplementary:
         supp = g.supplementary_ids(state.current, option_ids)
-        supp_img = [n for n in supp if g.nodes[n].image is not None][:config.max_supplementary_images]
+        with_img = [n for n in supp if g.nodes[n].image is not None]  # the most recently seen places get images
+        supp_img = with_img[len(with_img) - config.max_supplementary_images:] if config.max_supplementary_images else []
         b.text("Supplementary Info:")
         index = {n: b.image(f"Place {n} in Image {{k}}:", g.nodes[n].image) for n in supp_img}  # type: ignore[arg-type]
         b.text(g.supplementary_text(state.current, option_ids, index))
