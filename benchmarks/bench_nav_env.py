@@ -7,7 +7,9 @@ r2r_ce (``NavConfig(require_ceiling=True)``), the r2r_ce embodiment from params.
 Measures (one run on a shared machine: compare numbers of one run only):
 * low-level steps/s without rendering (single-threaded: one scalar walk per step), by wall
   clock and per CPU second of this process (the machine is shared, so the CPU-time rate is the
-  one-core estimate): a seeded mix of 60 % move_forward / 40 % turns, and forward-only;
+  one-core estimate): a seeded mix of 60 % move_forward / 40 % turns (a random walk: about
+  half its forward steps collide and slide, the dearest case), and forward-only restarting
+  from a room seed point at a random heading after each collision (mostly free steps);
 * panorama observations/s (Open3D ``nthreads`` = 1 and = all cores; wall clock and per CPU
   second summed over threads): depth only, depth + oracle semantics, depth + RGB + oracle
   semantics, at 256x256 depth / 224x224 RGB x 12 views;
@@ -58,8 +60,8 @@ def _steps_per_second(env: NavEnv, starts: np.ndarray, n: int, rng: np.random.Ge
     collided = 0
     t0, c0 = time.perf_counter(), time.process_time()
     for a in actions:
-        if env.done:
-            env.reset(starts[done % len(starts)], float(rng.uniform(0, 2 * np.pi)))
+        if env.done or (forward_only and env.collided and env.collided[-1]):
+            env.reset(starts[done % len(starts)], float(rng.uniform(0, 2 * np.pi)))  # fresh line
         r = env.step(str(a))
         collided += r.collided
         done += 1

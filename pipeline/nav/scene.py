@@ -166,6 +166,16 @@ class NavScene:
         return self.mesh.rooms
 
     @property
+    def face_category(self) -> np.ndarray:
+        """(M,) int16 category index per face (-1 unknown), from semantics.npz."""
+        return self.mesh.face_category
+
+    @property
+    def face_room(self) -> np.ndarray:
+        """(M,) int16 room index per face (-1 none), from semantics.npz."""
+        return self.mesh.face_room
+
+    @property
     def num_instances(self) -> int:
         return int(len(self.instance_category))
 
