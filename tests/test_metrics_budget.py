@@ -49,11 +49,10 @@ def test_graph_headline_is_small_and_independent_of_scene_count() -> None:
     small, large = _graph_report(4), _graph_report(60)
     assert count_values(large) > 1000  # what used to be the metrics file
     h = graphs_headline(large)
-    assert count_values(h) == count_values(graphs_headline(small)) <= 20
+    assert count_values(h) == count_values(graphs_headline(small)) <= 12
     assert h["ours"]["nodes"] == 60 * 8 and h["nodes_by_split"] == {"train": 30 * 8, "val_unseen": 30 * 8}
-    assert h["dcvln_mp3d"]["nodes"] == 90 * 8 and h["ours"]["degree_mean"] == large["all"]["degree_mean"]
-    no_ref = {**large, "reference_dcvln_mp3d": {"note": "not found"}}
-    assert "dcvln_mp3d" not in graphs_headline(no_ref)
+    assert h["ours"]["degree_mean"] == large["all"]["degree_mean"]
+    assert "reference_dcvln_mp3d" not in h  # constant across experiments: detail report only
 
 
 def test_other_headlines_are_small() -> None:
@@ -72,7 +71,7 @@ def test_other_headlines_are_small() -> None:
                                       "parity_max_abs_diff_onnx": 2e-7, "num_parameters": 3}
     run = {"epoch": 3.0, "val_avg_score": 1.2, "val_open": 0.9, "val_loss": 5.0, "val_num_waypoints": 5.0,
            "train_seconds": 12.0, "mlflow_run_id": "abc"}
-    assert run_summary(run) == {"epoch": 3.0, "val_avg_score": 1.2, "val_open": 0.9} and len(SUMMARY_KEYS) == 3
-    # Graphs (<= 20) + obstacle maps (8) + 3 trainings (3 each) + export (4) leave the evaluate
-    # stage's waypoint metrics at least this many values of the budget:
-    assert METRICS_BUDGET - (20 + 8 + 3 * 3 + 4) >= 35
+    assert run_summary(run) == {"val_avg_score": 1.2, "val_open": 0.9} and len(SUMMARY_KEYS) == 2
+    # Graphs (<= 12) + obstacle maps (8) + 3 trainings (2 each) + export (4) leave the evaluate
+    # and navigation stages' metrics at least this many values of the budget:
+    assert METRICS_BUDGET - (12 + 8 + 3 * 2 + 4) >= 50

@@ -2,9 +2,9 @@
 
 Generated over each scene's navigability model (default), or imported from MP3D
 connectivity files / DC-VLN graphs for real MP3D meshes. Also writes graph statistics beside
-DC-VLN's (same code): the headline numbers to reports/graph_stats.json (DVC metrics), the
-full report (per split, per scene, the reference) to reports/graph_stats_detail.json; and one
-top-down figure per scene.
+DC-VLN's (same code): our headline numbers to reports/graph_stats.json (DVC metrics), the
+full report (per split, per scene, DC-VLN's reference) to reports/graph_stats_detail.json; and
+one top-down figure per scene.
 """
 
 from __future__ import annotations
@@ -48,15 +48,11 @@ def _import_graph(stage: GraphsStage, scene_id: str):
 
 
 def headline(stats: dict) -> dict:
-    """The DVC metrics: pooled headline statistics of our graphs (``ours``), nodes per split,
-    and DC-VLN's reference graphs (``dcvln_mp3d``, when found)."""
-    out = {"ours": headline_statistics(stats["all"]),
-           "nodes_by_split": {k: v["nodes"] for k, v in stats.items() if k not in ("all", "reference_dcvln_mp3d")}}
-    ref = stats.get("reference_dcvln_mp3d", {})
-    if "nodes" in ref:
-        out["dcvln_mp3d"] = headline_statistics(ref, ("nodes", "degree_mean", "degree_median", "edge_length_median",
-                                                      "edge_length_p5", "edge_length_p95"))
-    return out
+    """The DVC metrics: pooled headline statistics of our graphs (``ours``) and nodes per split.
+    DC-VLN's reference statistics do not change between experiments: they stay in the detail
+    report (``reference_dcvln_mp3d``)."""
+    return {"ours": headline_statistics(stats["all"]),
+            "nodes_by_split": {k: v["nodes"] for k, v in stats.items() if k not in ("all", "reference_dcvln_mp3d")}}
 
 
 def main() -> None:

@@ -24,7 +24,7 @@ MODELS_DIR = Path("models")
 WAYPOINTS_DIR = Path("data/waypoints")
 # The DVC metrics of a training run (reports/training/<variant>/summary.json); everything else
 # the run reports goes to run.json beside it.
-SUMMARY_KEYS = ("epoch", "val_avg_score", "val_open")
+SUMMARY_KEYS = ("val_avg_score", "val_open")
 
 
 def deep_merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
