@@ -176,6 +176,7 @@ episodes:                   # R2R-like episodes with generated instructions (pip
     slight_turn: 75.0
     around_turn: 150.0
     landmark_prob: 0.75
+    color_prob: 0.4           # chance a named landmark gets its colour ("the grey sofa")
     min_leg: 1.5
 
 nav_env:                    # shared by every stage that runs navigation episodes (VLN-CE settings)

@@ -203,3 +203,20 @@ def test_wording_varies_with_the_seed_and_is_reproducible(walled) -> None:
     a = generate_instruction(desc, np.random.default_rng(5), CFG)
     b = generate_instruction(desc, np.random.default_rng(5), CFG)
     assert a == b
+
+
+@pytest.mark.parametrize("rgb, name", [((160, 160, 160), "grey"), ((250, 250, 248), "white"), ((20, 20, 22), "black"),
+                                       ((88, 104, 132), "blue"), ((150, 48, 46), "red"), ((128, 86, 52), "brown"),
+                                       ((62, 128, 58), "green")])
+def test_color_names(rgb, name) -> None:
+    from pipeline.nav.instructions import color_name
+
+    assert color_name(rgb) == name
+
+
+def test_landmark_colour_comes_from_its_faces(walled) -> None:
+    _, desc = _describe(walled)
+    assert desc.legs[0].landmark_color == "grey" and desc.stop_color == "grey"
+    text, subs = generate_instruction(desc, np.random.default_rng(0), InstructionConfig(landmark_prob=1.0, color_prob=1.0))
+    assert re.search(r"\bthe grey (sofa|couch)\b", text.lower())
+    assert [t.get("landmark_color") for t in subs if "landmark" in t] == ["grey", "grey"]

@@ -85,6 +85,8 @@ class InstructionConfig:
     object_samples: sample points (face centroids) per object instance for the rays.
     landmark_prob: chance that a leg's passed landmark is named (R2R annotators name some);
         a leg with nothing else to say names it whenever it is at least ``quiet_leg`` long.
+    color_prob: chance that a named landmark gets its colour ("the grey sofa"), from the
+        median colour of its faces.
     quiet_leg: a leg without room change, stairs or named landmark is left unsaid when
         shorter than this (the turns around it carry the route), else "walk about N metres".
     min_leg: plain legs shorter than this between two turns are dropped and the two turns
@@ -103,6 +105,7 @@ class InstructionConfig:
     stairs_rise: float = 0.3
     object_samples: int = 12
     landmark_prob: float = 0.75
+    color_prob: float = 0.4
     quiet_leg: float = 1.5
     min_leg: float = 1.5
 
@@ -116,7 +119,7 @@ class InstructionConfig:
             raise ValueError("need 0 <= turn_threshold <= slight_turn <= around_turn <= 180 degrees")
         if self.object_samples < 1:
             raise ValueError(f"object_samples must be >= 1, got {self.object_samples}")
-        if not 0 <= self.landmark_prob <= 1 or self.quiet_leg < 0:
+        if not 0 <= self.landmark_prob <= 1 or not 0 <= self.color_prob <= 1 or self.quiet_leg < 0:
             raise ValueError(f"need landmark_prob in [0, 1] and quiet_leg >= 0, got {self.landmark_prob}, {self.quiet_leg}")
 
 
@@ -132,7 +135,33 @@ class Instance:
     room: str | None
     samples: np.ndarray
     centroid: np.ndarray
-    top: float  # highest y of the instance, m
+    color: str | None  # basic colour name of the median face colour (None when uncoloured)
+
+
+def color_name(rgb: Sequence[float]) -> str | None:
+    """Basic English colour word for an 8-bit sRGB colour (hue/saturation/value rules)."""
+    import colorsys
+
+    r, g, b = (float(c) / 255.0 for c in rgb)
+    h, sat, v = colorsys.rgb_to_hsv(r, g, b)
+    deg = h * 360.0
+    if v < 0.22:
+        return "black"
+    if sat < 0.15:
+        return "white" if v > 0.85 else "grey"
+    if 15 <= deg < 50:
+        if v < 0.7:
+            return "brown"
+        return "beige" if sat < 0.45 else ("orange" if deg < 40 else "yellow")
+    if deg < 15 or deg >= 340:
+        return "red"
+    if deg < 70:
+        return "yellow"
+    if deg < 170:
+        return "green"
+    if deg < 260:
+        return "blue"
+    return "purple"
 
 
 class SceneSemantics:
@@ -161,8 +190,8 @@ class SceneSemantics:
             rooms = mesh.face_room[faces]
             rooms = rooms[rooms >= 0]
             room = self.room_type(int(np.bincount(rooms).argmax())) if len(rooms) else None
-            vs = mesh.vertices[mesh.faces[faces]].reshape(-1, 3)
-            self.instances.append(Instance(int(i), cat, room, centroids[pick], centroids[faces].mean(axis=0), float(vs[:, 1].max())))
+            color = color_name(np.median(mesh.face_color[faces].astype(np.float64), axis=0)) if mesh.face_color.size else None
+            self.instances.append(Instance(int(i), cat, room, centroids[pick], centroids[faces].mean(axis=0), color))
         self.landmarks = [inst for inst in self.instances if inst.category in LANDMARK_CATEGORIES]
 
     @property
@@ -279,6 +308,7 @@ class Leg:
     landmark_room: str | None
     turn: str | None  # turn at the end node: left/right/slight_left/slight_right/around; None at the goal
     turn_deg: float = 0.0
+    landmark_color: str | None = None
 
 
 @dataclasses.dataclass
@@ -293,6 +323,7 @@ class PathDescription:
     label_free: bool
     visible: list[str]  # categories of every landmark instance visible from the path (by instance order)
     room_sequence: list[str]
+    stop_color: str | None = None
 
     def landmarks(self) -> list[str]:
         """Landmark categories named along the path in order (stop landmark last)."""
@@ -351,7 +382,7 @@ def _merge_connector_legs(legs: list[Leg]) -> list[Leg]:
             ids = prev.room_ids + [r for r in leg.room_ids if not prev.room_ids or r != prev.room_ids[-1]]
             out[-1] = Leg(prev.start, leg.end, prev.length + leg.length, rooms, ids, prev.climb + leg.climb,
                           prev.connector, prev.landmark or leg.landmark, prev.landmark_room if prev.landmark else leg.landmark_room,
-                          leg.turn, leg.turn_deg)
+                          leg.turn, leg.turn_deg, prev.landmark_color if prev.landmark else leg.landmark_color)
         else:
             out.append(leg)
     return out
@@ -389,7 +420,8 @@ def _absorb_short_legs(initial_deg: float, legs: list[Leg], cfg: InstructionConf
                                              room_ids=ids, climb=prev.climb + leg.climb,
                                              connector=prev.connector or leg.connector,
                                              landmark=prev.landmark or leg.landmark,
-                                             landmark_room=prev.landmark_room if prev.landmark else leg.landmark_room)
+                                             landmark_room=prev.landmark_room if prev.landmark else leg.landmark_room,
+                                             landmark_color=prev.landmark_color if prev.landmark else leg.landmark_color)
         else:
             merged.append(leg)
     return initial_deg, merged
@@ -458,7 +490,7 @@ def describe_path(
                 connector = "stairs" if n_stairs >= n_ramp else "ramp"
             else:  # unlabelled: steep and high means stairs
                 connector = "stairs" if abs(climb) >= 1.0 else "ramp"
-        landmark, lroom = None, None
+        landmark, lroom, lcolor = None, None, None
         if lm:
             seen = vis[m].any(axis=0)
             close = horiz[m].min(axis=0)
@@ -469,11 +501,11 @@ def describe_path(
             if pick is not None:
                 used.add(int(pick))
                 used_cats.add(lm[pick].category)
-                landmark, lroom = lm[pick].category, lm[pick].room
+                landmark, lroom, lcolor = lm[pick].category, lm[pick].room, lm[pick].color
         length = float(sum(np.linalg.norm(np.diff(segments[i][:, [0, 2]], axis=0), axis=1).sum() for i in range(a, b)))
         turn = turns[b - 1] if b < k - 1 else None
         legs.append(Leg(a, b, length, [t for t in (sem.room_type(r) for r in seq) if t], seq, climb, connector,
-                        landmark, lroom, turn, deltas[b - 1] if b < k - 1 else 0.0))
+                        landmark, lroom, turn, deltas[b - 1] if b < k - 1 else 0.0, lcolor))
     legs = _merge_connector_legs(legs)
     initial_deg, legs = _absorb_short_legs(initial_deg, legs, config)
     initial = _turn_name(math.radians(initial_deg), config)
@@ -490,7 +522,8 @@ def describe_path(
             all_rooms.append(t)
     visible = [lm[j].category for j in np.flatnonzero(vis.any(axis=0) | (stop_vis if lm else False))]
     return PathDescription(initial, legs, lm[stop_idx].category if stop_idx is not None else None,
-                           stop_room, stop_stairs, sem.label_free, visible, all_rooms)
+                           stop_room, stop_stairs, sem.label_free, visible, all_rooms,
+                           lm[stop_idx].color if stop_idx is not None else None)
 
 
 # ----------------------------------------------------------------------------- wording
@@ -500,8 +533,16 @@ def _pick(rng: np.random.Generator, options: Sequence[str]) -> str:
     return options[int(rng.integers(len(options)))]
 
 
-def _lm(rng: np.random.Generator, category: str) -> str:
-    return "the " + _pick(rng, LANDMARK_NAMES.get(category, (category.replace("_", " "),)))
+def _lm(rng: np.random.Generator, category: str, color: str | None = None, color_prob: float = 0.0,
+        tokens: dict | None = None) -> str:
+    """ "the [colour] <name>": the colour word with probability ``color_prob`` (recorded in
+    ``tokens["landmark_color"]``)."""
+    name = _pick(rng, LANDMARK_NAMES.get(category, (category.replace("_", " "),)))
+    if color and rng.random() < color_prob:
+        if tokens is not None:
+            tokens["landmark_color"] = color
+        return f"the {color} {name}"
+    return "the " + name
 
 
 def _room(rng: np.random.Generator, room: str) -> str:
@@ -542,19 +583,21 @@ def _leg_phrase(
         text = _pick(rng, verbs)
     elif len(rooms) >= 2:
         tokens["room_from"], tokens["room_to"] = rooms[0], rooms[-1]
-        exit_ = _pick(rng, ("leave {a}", "exit {a}", "walk out of {a}", "go out of {a}")).format(a=_room(rng, rooms[0]))
+        exit_ = _pick(rng, ("leave {a}", "exit {a}", "walk out of {a}", "go out of {a}", "step out of {a}",
+                            "head out of {a}")).format(a=_room(rng, rooms[0]))
         if rooms[-1] == rooms[0]:
             target = "the other " + ROOM_NAMES.get(rooms[-1], (rooms[-1],))[0]
         else:
             target = _room(rng, rooms[-1])
-        text = _pick(rng, ("{x} and enter {b}", "{x}, then go into {b}", "{x} into {b}", "{x} and walk into {b}")).format(
+        text = _pick(rng, ("{x} and enter {b}", "{x}, then go into {b}", "{x} into {b}", "{x} and walk into {b}",
+                           "{x} and step into {b}", "{x} and head into {b}")).format(
             x=exit_, b=target)
     elif rooms and prev_room and rooms[0] != prev_room:
         tokens["room_to"] = rooms[0]
         text = _pick(rng, ("enter {b}", "go into {b}", "walk into {b}")).format(b=_room(rng, rooms[0]))
     else:
         text = _pick(rng, ("walk forward", "go straight", "continue straight", "head forward", "walk ahead",
-                           "keep going straight"))
+                           "keep going straight", "move forward", "go forward", "walk straight ahead", "proceed forward"))
         if rooms and rng.random() < 0.5 and rooms[0] == "hallway":
             text = _pick(rng, ("walk down {r}", "go along {r}", "follow {r}")).format(r=_room(rng, rooms[0]))
             tokens["room_to"] = rooms[0]
@@ -564,7 +607,8 @@ def _leg_phrase(
     named = bool(leg.landmark) and (rng.random() < chance or (plain and leg.length >= cfg.quiet_leg))
     if named:
         tokens["landmark"] = leg.landmark
-        text += _pick(rng, (" past {l}", ", passing {l}", " by {l}", " and go past {l}")).format(l=_lm(rng, leg.landmark))
+        text += _pick(rng, (" past {l}", ", passing {l}", " by {l}", " and go past {l}", ", going past {l}",
+                            " and walk past {l}")).format(l=_lm(rng, leg.landmark, leg.landmark_color, cfg.color_prob, tokens))
     elif plain and not label_free and leg.length < cfg.quiet_leg:
         return "", tokens
     if (label_free and not leg.connector) or (plain and not named):
@@ -572,13 +616,16 @@ def _leg_phrase(
     return text, tokens
 
 
-def _stop_phrase(rng: np.random.Generator, d: PathDescription, entered: str | None = None) -> tuple[str, dict]:
+def _stop_phrase(
+    rng: np.random.Generator, d: PathDescription, entered: str | None = None, color_prob: float = 0.0
+) -> tuple[str, dict]:
     """The stop clause; ``entered`` is the room the last leg walked into (not repeated)."""
     tokens: dict[str, Any] = {"type": "stop"}
     if d.stop_landmark:
         tokens["landmark"] = d.stop_landmark
         text = _pick(rng, ("stop next to {l}", "wait by {l}", "stop in front of {l}", "stop beside {l}",
-                           "stop near {l}")).format(l=_lm(rng, d.stop_landmark))
+                           "stop near {l}", "stop when you reach {l}", "wait next to {l}")).format(
+            l=_lm(rng, d.stop_landmark, d.stop_color, color_prob, tokens))
         if d.stop_room and d.stop_room != entered and rng.random() < 0.6:
             tokens["room"] = d.stop_room
             text += " in " + _room(rng, d.stop_room)
@@ -617,7 +664,7 @@ def generate_instruction(
             clauses.append((_turn_phrase(rng, leg.turn), {"type": "turn", "turn": leg.turn}))
     moves = [tok for _, tok in clauses if tok.get("type") == "move"]
     entered = moves[-1].get("room_to") if moves else None
-    clauses.append(_stop_phrase(rng, desc, entered))
+    clauses.append(_stop_phrase(rng, desc, entered, cfg.color_prob))
     # join clauses into sentences of one to three clauses with varied connectors
     sentences: list[str] = []
     current: list[str] = []
@@ -627,7 +674,7 @@ def generate_instruction(
         else:
             if len(current) >= 2 or rng.random() < 0.35:
                 sentences.append(_sentence(current))
-                lead = _pick(rng, ("", "", "", "then ", "next, ", "after that, ", "now "))
+                lead = _pick(rng, ("", "", "", "then ", "next, ", "after that, ", "now ", "from there, "))
                 current = [lead + text]
             else:
                 current.append(_pick(rng, ("and", "then", "and then", ",")) + " " + text)
