@@ -47,6 +47,25 @@ def test_oracle_succeeds_across_rooms_and_levels(house) -> None:
             assert abs(res.positions[-1][1] - b[1]) < 0.05  # ended on the goal's level
 
 
+def test_oracle_without_sliding_rxr_ce() -> None:
+    """rxr_ce: radius 0.18, 30 deg turns, no sliding (a scraped corner stops the agent)."""
+    params = load_params()
+    params["embodiment"]["preset"] = "rxr_ce"
+    body = embodiment(params)
+    mesh, meta = generate_house(1, HouseConfig(area_range=(40, 60), rooms_range=(3, 4), stairs_prob=1.0))
+    nav = NavigabilityModel.build(mesh, NavConfig(agent_height=body.agent_height, agent_radius=body.agent_radius,
+                                                  max_climb=body.max_climb, require_ceiling=True))
+    scene = NavScene.from_mesh(mesh, nav, "house_rxr")
+    pts = room_seed_points(meta)
+    pts = pts[nav.is_navigable(pts)]
+    env = NavEnv(scene, body)
+    for k in range(3):
+        a, b = pts[k], pts[-1 - k]
+        ep = SimpleNamespace(episode_id=str(k), start_position=a, start_heading=2.0 * k, goal_position=b)
+        res = run_episode(env, ep, OracleAgent())
+        assert res.stop_called and float(GeodesicField(nav, b).distance(res.positions[-1])) < 0.5
+
+
 def test_baselines_are_worse_than_the_oracle(house) -> None:
     scene, pts = house
     env = NavEnv(scene, embodiment(load_params()))
