@@ -284,15 +284,21 @@ stages:
     deps:
       - pipeline/stages/export.py
       - pipeline/stages/train.py
+      - pipeline/stages/common.py
       - pipeline/export.py
       - pipeline/model
+      - pipeline/obstacle_map.py
       - pipeline/waypoint_table.py
+      - pipeline/conventions.py
       - pipeline/io.py
       - pipeline/params.py
       - models/obstacle_gradient/best.ckpt
       - data/waypoints
     params:
       - export
+      - evaluate.decode
+      - obstacle_maps
+      - embodiment
     outs:
       - models/export
       - reports/export_detail.json:

@@ -6,10 +6,21 @@ is dynamic (``torch.export.Dim("batch")``, ONNX dim name ``batch``). Parity = ma
 eager vs exported program and eager vs onnxruntime on random binary maps (and optionally real
 maps) at each ``ExportConfig.parity_batches`` size.
 
+Beside them, ``<stem>.json`` (the *sidecar*, :data:`METADATA_VERSION`) records how the logits are
+meant to be used, so that :class:`pipeline.predict.WaypointPredictor` decodes exactly as the
+evaluation did: ``decode`` (:class:`~pipeline.model.decoding.DecodeConfig`, from params
+``evaluate.decode``), ``obstacle_maps`` (:class:`~pipeline.obstacle_map.ObstacleConfig`, params
+``obstacle_maps``), ``camera`` (the embodiment's ``camera_height`` m, ``hfov`` deg, depth size),
+``input`` / ``output`` conventions, ``files``, ``variant``, ``checkpoint`` and the parity result.
+
+The export is all-or-nothing: files are written into a temporary folder and moved into place only
+when parity passes; otherwise :class:`ParityError` is raised and nothing is left behind.
+
 CLI::
 
     python -m pipeline.export --ckpt models/<predictor>/best.ckpt --out models/export \
-        --metrics reports/export.json [--waypoints data/waypoints/val_unseen.parquet]
+        --metrics reports/export.json [--waypoints data/waypoints/val_unseen.parquet] \
+        [--params params.yaml]
 """
 
 from __future__ import annotations
@@ -19,7 +30,9 @@ import contextlib
 import dataclasses
 import json
 import os
+import shutil
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any, Callable, Iterator
@@ -33,6 +46,16 @@ from pipeline.io import InputError, atomic_path, write_json
 
 INPUT_NAME = "obstacle_map"
 OUTPUT_NAME = "logits"
+METADATA_VERSION = 1
+METADATA_FORMAT = "owp-waypoint-predictor"
+
+
+class ParityError(RuntimeError):
+    """The exported program or ONNX model disagrees with the eager model beyond ``atol``."""
+
+    def __init__(self, message: str, result: dict[str, Any]) -> None:
+        super().__init__(message)
+        self.result = result
 
 
 @dataclasses.dataclass(frozen=True)
@@ -163,31 +186,130 @@ def parity(
     return out
 
 
+def metadata_path(model_path: str | os.PathLike[str]) -> Path:
+    """The sidecar JSON of an exported model: ``predictor.onnx`` / ``predictor.pt2`` -> ``predictor.json``."""
+    return Path(model_path).with_suffix(".json")
+
+
+def predictor_metadata(
+    decode: Any = None,
+    obstacle: Any = None,
+    camera: dict[str, float] | None = None,
+    variant: str = "",
+    checkpoint: str = "",
+) -> dict[str, Any]:
+    """The sidecar contents (without ``files`` and ``parity``, which :func:`export_model` adds).
+
+    ``decode``: a :class:`DecodeConfig` (default: its defaults); ``obstacle``: an
+    :class:`ObstacleConfig` (default: its defaults); ``camera``: ``camera_height`` (m), ``hfov``
+    (deg), ``depth_width``, ``depth_height`` (px) of the panoramas the maps were built from.
+    """
+    from pipeline.model.decoding import DecodeConfig  # noqa: PLC0415
+    from pipeline.obstacle_map import ObstacleConfig  # noqa: PLC0415
+
+    return {
+        "format": METADATA_FORMAT,
+        "format_version": METADATA_VERSION,
+        "input": {"name": INPUT_NAME, "dtype": "float32", "shape": ["batch", NUM_ANGLES, NUM_DISTANCES],
+                  "values": "1 = obstacle, 0 = free (gradient obstacle map)",
+                  "rows": "row i: i * 3 deg clockwise from the agent's heading (row 0 straight ahead)",
+                  "columns": "column d: horizontal distance [0.25 (d+1), 0.25 (d+2)) m"},
+        "output": {"name": OUTPUT_NAME, "dtype": "float32", "shape": ["batch", NUM_ANGLES, NUM_DISTANCES],
+                   "values": "waypoint logits; decode with pipeline.model.decoding.decode and 'decode'",
+                   "waypoint": "row angle row * 3 deg clockwise from the heading, distance 0.25 (col + 1) m"},
+        "decode": dataclasses.asdict(decode if decode is not None else DecodeConfig()),
+        "obstacle_maps": dataclasses.asdict(obstacle if obstacle is not None else ObstacleConfig()),
+        "camera": dict(camera) if camera else None,
+        "variant": variant,
+        "checkpoint": checkpoint,
+    }
+
+
+def metadata_from_params(params: dict[str, Any], variant: str = "", checkpoint: str = "",
+                         source: str = "params.yaml") -> dict[str, Any]:
+    """Sidecar contents from a params mapping: ``evaluate.decode``, ``obstacle_maps``, ``embodiment``."""
+    from pipeline.model.decoding import DecodeConfig  # noqa: PLC0415
+    from pipeline.obstacle_map import ObstacleConfig  # noqa: PLC0415
+    from pipeline.params import ParamsError, build, embodiment, section  # noqa: PLC0415
+
+    evaluate = section(params, "evaluate", source)
+    if "decode" not in evaluate:
+        raise ParamsError(f"{source}: missing key evaluate.decode")
+    decode = build(DecodeConfig, evaluate["decode"], "evaluate.decode", source)
+    obstacle = build(ObstacleConfig, section(params, "obstacle_maps", source), "obstacle_maps", source)
+    body = embodiment(params, source)
+    camera = {"camera_height": body.camera_height, "hfov": body.hfov,
+              "depth_width": body.depth_width, "depth_height": body.depth_height}
+    return predictor_metadata(decode, obstacle, camera, variant, checkpoint)
+
+
+def read_metadata(model_path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The sidecar of an exported model; missing, unreadable or of another version: :class:`InputError`."""
+    path = metadata_path(model_path)
+    if not path.is_file():
+        raise InputError(f"exported-model metadata not found: {path} (written by pipeline.export beside the model)")
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise InputError(f"exported-model metadata {path} is not readable JSON: {exc}") from exc
+    if not isinstance(meta, dict) or meta.get("format_version") != METADATA_VERSION:
+        got = meta.get("format_version") if isinstance(meta, dict) else type(meta).__name__
+        raise InputError(f"{path}: format_version: expected {METADATA_VERSION}, got {got!r}")
+    return meta
+
+
 def export_model(
     model: nn.Module,
     out_dir: str | os.PathLike[str],
     config: ExportConfig = ExportConfig(),
     stem: str = "predictor",
     real_maps: np.ndarray | None = None,
+    metadata: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Write ``<out_dir>/<stem>.pt2`` and ``.onnx``; return paths, sizes, timings and parity."""
+    """Write ``<out_dir>/<stem>.pt2``, ``.onnx`` and the ``.json`` sidecar; return paths, sizes,
+    timings and parity.
+
+    ``metadata``: the sidecar contents (:func:`metadata_from_params`; default
+    :func:`predictor_metadata` with library defaults). Raises :class:`ParityError` (nothing
+    written) when parity fails.
+    """
     config.validate()
     out = Path(out_dir)
-    t0 = time.perf_counter()
-    pt2 = save_pt2(model, out / f"{stem}.pt2", config)
-    t1 = time.perf_counter()
-    onnx_file = save_onnx(model, out / f"{stem}.onnx", config)
-    t2 = time.perf_counter()
-    return {
-        "pt2_path": str(pt2),
-        "onnx_path": str(onnx_file),
-        "pt2_bytes": pt2.stat().st_size,
-        "onnx_bytes": onnx_file.stat().st_size,
-        "num_parameters": int(sum(p.numel() for p in model.parameters())),
-        "export_seconds": {"pt2": round(t1 - t0, 3), "onnx": round(t2 - t1, 3)},
-        "dynamic_batch": {"min": 1, "max": config.max_batch},
-        "parity": parity(model, pt2, onnx_file, config, real_maps),
-    }
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{stem}.", suffix=".tmp", dir=out))
+    try:
+        t0 = time.perf_counter()
+        pt2 = save_pt2(model, tmp / f"{stem}.pt2", config)
+        t1 = time.perf_counter()
+        onnx_file = save_onnx(model, tmp / f"{stem}.onnx", config)
+        t2 = time.perf_counter()
+        par = parity(model, pt2, onnx_file, config, real_maps)
+        final = {"pt2": out / pt2.name, "onnx": out / onnx_file.name, "json": out / f"{stem}.json"}
+        result = {
+            "pt2_path": str(final["pt2"]),
+            "onnx_path": str(final["onnx"]),
+            "metadata_path": str(final["json"]),
+            "pt2_bytes": pt2.stat().st_size,
+            "onnx_bytes": onnx_file.stat().st_size,
+            "num_parameters": int(sum(p.numel() for p in model.parameters())),
+            "export_seconds": {"pt2": round(t1 - t0, 3), "onnx": round(t2 - t1, 3)},
+            "dynamic_batch": {"min": 1, "max": config.max_batch},
+            "parity": par,
+        }
+        if not par["ok"]:
+            raise ParityError(
+                f"export parity failed: max abs diff eager vs .pt2 {par['max_abs_diff_pt2']:.3g}, "
+                f"vs ONNX {par['max_abs_diff_onnx']:.3g} > atol {par['atol']:.3g}; nothing was written to {out}",
+                result)
+        meta = dict(metadata) if metadata is not None else predictor_metadata()
+        meta["files"] = {"pt2": final["pt2"].name, "onnx": final["onnx"].name}
+        meta["parity"] = {k: par[k] for k in ("max_abs_diff_pt2", "max_abs_diff_onnx", "atol", "ok")}
+        write_json(tmp / final["json"].name, meta)
+        for f in (pt2, onnx_file, tmp / final["json"].name):  # sidecar last: it vouches for the pair
+            os.replace(f, out / f.name)
+        return result
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _real_maps(waypoints: str | None, n: int) -> np.ndarray | None:
@@ -206,18 +328,29 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--metrics", default="reports/export.json", help="parity metrics JSON")
     ap.add_argument("--waypoints", default=None, help="waypoint table for real-map parity inputs")
     ap.add_argument("--stem", default="predictor")
+    ap.add_argument("--params", default="params.yaml",
+                    help="params file whose evaluate.decode, obstacle_maps and embodiment go into the sidecar")
+    ap.add_argument("--variant", default="", help="training variant recorded in the sidecar")
     args = ap.parse_args(argv)
     config = ExportConfig()
+    from pipeline.params import ParamsError, load_params  # noqa: PLC0415
+
     try:
+        meta = metadata_from_params(load_params(args.params), args.variant, args.ckpt, args.params)
         model = load_checkpoint_module(args.ckpt)
-        metrics = export_model(model, args.out, config, args.stem, _real_maps(args.waypoints, max(config.parity_batches)))
-    except InputError as exc:
+        metrics = export_model(model, args.out, config, args.stem, _real_maps(args.waypoints, max(config.parity_batches)),
+                               metadata=meta)
+    except (InputError, ParamsError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except ParityError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        print(json.dumps(exc.result["parity"], indent=2), file=sys.stderr)
+        return 1
     metrics["checkpoint"] = args.ckpt
     write_json(args.metrics, metrics)
     print(json.dumps(metrics, indent=2))
-    return 0 if metrics["parity"]["ok"] else 1
+    return 0
 
 
 if __name__ == "__main__":

@@ -10,8 +10,13 @@ Conventions (:mod:`pipeline.conventions`):
 * Depth panorama: ``(12, H, W)`` z-depth in metres, view ``k`` at ``k * 30 deg`` clockwise from the
   heading, pinhole with square pixels and horizontal FOV ``hfov`` degrees; the gradient obstacle
   map is built by :func:`pipeline.obstacle_map.obstacle_maps`.
-* Decoding (:func:`pipeline.model.decoding.decode`): every cell at or beyond the first obstacle of
-  its row is masked (linear reachability), softmax over the 1440 cells, greedy NMS top-K.
+* Decoding (:func:`pipeline.model.decoding.decode`): every cell beyond the first obstacle of its
+  row is masked (linear reachability; the first obstacle cell itself too unless the decode
+  settings' ``include_first``), softmax over the 1440 cells, greedy NMS top-K.
+* Settings: the decode settings, the obstacle-map settings and the camera (``camera_height`` m,
+  ``hfov`` deg) come from the model's sidecar ``<model>.json`` written by :mod:`pipeline.export`
+  (params ``evaluate.decode``, ``obstacle_maps``, ``embodiment``), so the API returns the same
+  waypoints as the evaluation table; explicit constructor arguments override them.
 * A waypoint is ``{row, col, angle_rad, distance_m, x, z, score}``: ``angle_rad = row * 3 deg``
   clockwise from the heading, ``distance_m = 0.25 (col + 1)`` (the bin's lower edge, as
   DC-VLN), ``(x, z)`` world ground-plane position from ``conventions.cell_to_world`` (heading 0
@@ -22,9 +27,10 @@ CLI::
 
     python -m pipeline.predict --model models/export/predictor.onnx --obstacle-map map.npy
     python -m pipeline.predict --model models/export/predictor.pt2 --depth pano.npz \
-        --camera-height 1.25 --hfov 90 [--heading 0.0] [--position X Y Z]
+        [--camera-height 1.25] [--hfov 90] [--heading 0.0] [--position X Y Z]
 
-``pano.npz`` holds ``depth`` (12, H, W) metres and optionally ``camera_height`` and ``hfov``.
+``pano.npz`` holds ``depth`` (12, H, W) metres and optionally ``camera_height`` and ``hfov``
+(else the exported camera is used).
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ import argparse
 import json
 import os
 import sys
+import warnings
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -104,26 +111,35 @@ def waypoint_dicts(rows: Sequence[int], cols: Sequence[int], scores: Sequence[fl
 
 
 class WaypointPredictor:
-    """Exported obstacle-map waypoint predictor plus masking and NMS decoding."""
+    """Exported obstacle-map waypoint predictor plus masking and NMS decoding.
+
+    ``decode_config`` / ``obstacle_config`` default to the settings recorded in the model's
+    sidecar JSON (see the module docstring); ``camera_height`` / ``hfov`` likewise. Without a
+    sidecar the library defaults are used, with a ``UserWarning`` (they may differ from the
+    evaluation's); a corrupt sidecar is an :class:`InputError`.
+    """
 
     def __init__(self, path: str | os.PathLike[str], decode_config: Any = None, obstacle_config: Any = None) -> None:
-        from pipeline.model.decoding import DecodeConfig  # noqa: PLC0415
-
         self.path = Path(path)
         if not self.path.is_file():
             raise InputError(f"model file not found: {self.path}")
         suffix = self.path.suffix.lower()
+        if suffix not in (".onnx", ".pt2"):
+            raise InputError(f"model file {self.path}: expected a .onnx or .pt2 file")
         if suffix == ".onnx":
             self.backend = "onnx"
             self._session = _load_onnx(self.path)
             self._input = self._session.get_inputs()[0].name
-        elif suffix == ".pt2":
+        else:
             self.backend = "pt2"
             self._module = _load_pt2(self.path)
-        else:
-            raise InputError(f"model file {self.path}: expected a .onnx or .pt2 file")
-        self.decode_config = decode_config if decode_config is not None else DecodeConfig()
-        self.obstacle_config = obstacle_config
+        self.metadata = _sidecar(self.path, need=decode_config is None or obstacle_config is None)
+        self.decode_config = decode_config if decode_config is not None else _sidecar_config(self.metadata, "decode", self.path)
+        self.obstacle_config = (obstacle_config if obstacle_config is not None
+                                else _sidecar_config(self.metadata, "obstacle_maps", self.path))
+        camera = (self.metadata or {}).get("camera") or {}
+        self.camera_height: float | None = camera.get("camera_height")
+        self.hfov: float | None = camera.get("hfov")
 
     def logits(self, obstacle_maps: Any) -> np.ndarray:
         """Raw logits ``(B, 120, 12)`` for obstacle maps ``(B, 120, 12)`` (or one ``(120, 12)``)."""
@@ -151,23 +167,67 @@ class WaypointPredictor:
             out.append(waypoint_dicts(wp.rows[b, v], wp.cols[b, v], wp.scores[b, v], headings[b], positions[b]))
         return out[0] if single else out
 
-    def obstacle_map_from_depth(self, depth: Any, camera_height: float, hfov: float) -> np.ndarray:
-        """Gradient obstacle map ``(120, 12)`` uint8 of a ``(12, H, W)`` z-depth panorama (metres)."""
-        from pipeline.obstacle_map import ObstacleConfig, obstacle_maps  # noqa: PLC0415
+    def _camera(self, camera_height: float | None, hfov: float | None) -> tuple[float, float]:
+        """Explicit camera settings, else the exported ones; neither: :class:`InputError`."""
+        h = camera_height if camera_height is not None else self.camera_height
+        f = hfov if hfov is not None else self.hfov
+        if h is None or f is None:
+            raise InputError(f"{self.path}: no camera_height / hfov in the model's metadata; pass them explicitly")
+        return float(h), float(f)
+
+    def obstacle_map_from_depth(self, depth: Any, camera_height: float | None = None, hfov: float | None = None) -> np.ndarray:
+        """Gradient obstacle map ``(120, 12)`` uint8 of a ``(12, H, W)`` z-depth panorama (metres);
+        camera height (m) and horizontal FOV (deg) default to the exported embodiment's."""
+        from pipeline.obstacle_map import obstacle_maps  # noqa: PLC0415
 
         d = np.asarray(depth, np.float32)
         if d.ndim != 3 or d.shape[0] != cv.NUM_VIEWS:
             raise InputError(f"depth panorama must be (12, H, W) metres, got shape {d.shape}")
-        intr = cv.pinhole_intrinsics(d.shape[2], d.shape[1], float(hfov))
-        config = self.obstacle_config if self.obstacle_config is not None else ObstacleConfig()
-        gradient, _height = obstacle_maps(d, intr, float(camera_height), config)
+        height, fov = self._camera(camera_height, hfov)
+        intr = cv.pinhole_intrinsics(d.shape[2], d.shape[1], fov)
+        gradient, _height = obstacle_maps(d, intr, height, self.obstacle_config)
         return gradient
 
     def from_depth_panorama(
-        self, depth: Any, camera_height: float, hfov: float, heading: float = 0.0, position: Any = None
+        self, depth: Any, camera_height: float | None = None, hfov: float | None = None, heading: float = 0.0,
+        position: Any = None,
     ) -> list[Waypoint]:
         """Waypoints from a 12-view depth panorama via the gradient obstacle map."""
         return self.from_obstacle_map(self.obstacle_map_from_depth(depth, camera_height, hfov), heading, position)  # type: ignore[return-value]
+
+
+def _sidecar(model: Path, need: bool) -> dict[str, Any] | None:
+    """The model's sidecar metadata, or ``None`` when absent (with a warning if it was ``need``-ed:
+    the library defaults then decode, which may differ from the evaluation's settings)."""
+    from pipeline.export import metadata_path, read_metadata  # noqa: PLC0415
+
+    path = metadata_path(model)
+    if not path.is_file():
+        if need:
+            warnings.warn(f"{path} not found: decoding {model} with the library defaults (DecodeConfig(), "
+                          "ObstacleConfig()), which may differ from the settings it was evaluated with; "
+                          "export with pipeline.export to record them", UserWarning, stacklevel=3)
+        return None
+    return read_metadata(model)
+
+
+def _sidecar_config(meta: dict[str, Any] | None, key: str, model: Path) -> Any:
+    """The ``decode`` (DecodeConfig) or ``obstacle_maps`` (ObstacleConfig) entry of the sidecar, validated."""
+    from pipeline.export import metadata_path  # noqa: PLC0415
+    from pipeline.model.decoding import DecodeConfig  # noqa: PLC0415
+    from pipeline.obstacle_map import ObstacleConfig  # noqa: PLC0415
+    from pipeline.params import ParamsError, build  # noqa: PLC0415
+
+    path = metadata_path(model)
+    cls = DecodeConfig if key == "decode" else ObstacleConfig
+    if meta is None:
+        return cls()
+    if key not in meta:
+        raise InputError(f"{path}: missing '{key}' settings")
+    try:
+        return build(cls, meta[key], key, str(path))
+    except ParamsError as exc:
+        raise InputError(str(exc)) from exc
 
 
 def _load_array(path: str, what: str) -> Any:
@@ -180,8 +240,8 @@ def _load_array(path: str, what: str) -> Any:
         raise InputError(f"{what} {p} is not a readable .npy/.npz file: {exc}") from exc
 
 
-def _setting(cli: float | None, data: Any, key: str, default: float) -> float:
-    """A CLI value, else the .npz entry ``key``, else ``default``."""
+def _setting(cli: float | None, data: Any, key: str, default: float | None) -> float | None:
+    """A CLI value, else the .npz entry ``key``, else ``default`` (the exported model's)."""
     if cli is not None:
         return float(cli)
     return float(data[key]) if key in data.files else default
@@ -194,8 +254,9 @@ def main(argv: list[str] | None = None) -> int:
     src = ap.add_mutually_exclusive_group(required=True)
     src.add_argument("--obstacle-map", help=".npy obstacle map (120, 12) or (B, 120, 12), 1 = obstacle")
     src.add_argument("--depth", help=".npz with 'depth' (12, H, W) metres [, camera_height, hfov]")
-    ap.add_argument("--camera-height", type=float, default=None, help="metres (default: from the .npz, else 1.25)")
-    ap.add_argument("--hfov", type=float, default=None, help="degrees (default: from the .npz, else 90)")
+    ap.add_argument("--camera-height", type=float, default=None,
+                    help="metres (default: from the .npz, else the exported model's)")
+    ap.add_argument("--hfov", type=float, default=None, help="degrees (default: from the .npz, else the exported model's)")
     ap.add_argument("--heading", type=float, default=0.0, help="agent heading, radians clockwise from +z")
     ap.add_argument("--position", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"))
     args = ap.parse_args(argv)
@@ -208,8 +269,8 @@ def main(argv: list[str] | None = None) -> int:
             data = _load_array(args.depth, "depth panorama")
             if not hasattr(data, "files") or "depth" not in data.files:
                 raise InputError(f"depth panorama {args.depth}: expected an .npz with a 'depth' array")
-            cam = _setting(args.camera_height, data, "camera_height", 1.25)
-            hfov = _setting(args.hfov, data, "hfov", 90.0)
+            cam = _setting(args.camera_height, data, "camera_height", predictor.camera_height)
+            hfov = _setting(args.hfov, data, "hfov", predictor.hfov)
             result = predictor.from_depth_panorama(data["depth"], cam, hfov, args.heading, args.position)
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -32,11 +32,24 @@ class FarBias(nn.Module):
         return self.conv(x.unsqueeze(1)).squeeze(1) + self.bias
 
 
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _params() -> dict:
+    from pipeline.params import load_params
+
+    return load_params(REPO / "params.yaml")
+
+
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory: pytest.TempPathFactory) -> tuple[nn.Module, dict]:
+    """The stand-in exported with the sidecar metadata of params.yaml (as the export stage does)."""
+    from pipeline.export import metadata_from_params
+
     out = tmp_path_factory.mktemp("export")
     model = FarBias().eval()
-    return model, export_model(model, out, CONFIG)
+    meta = metadata_from_params(_params(), variant="obstacle_gradient", checkpoint="models/obstacle_gradient/best.ckpt")
+    return model, export_model(model, out, CONFIG, metadata=meta)
 
 
 def test_standin_export_parity(exported: tuple[nn.Module, dict]) -> None:
@@ -74,12 +87,23 @@ def _real_checkpoint(path: Path) -> nn.Module:
     return model
 
 
-def test_real_predictor_export_cli(tmp_path: Path) -> None:
+@pytest.fixture(scope="module")
+def real_export(tmp_path_factory: pytest.TempPathFactory) -> tuple[nn.Module, Path, int]:
+    """A small real predictor checkpoint exported by the CLI (params.yaml metadata)."""
     from pipeline.export import main as export_main
 
+    tmp_path = tmp_path_factory.mktemp("real")
     model = _real_checkpoint(tmp_path / "best.ckpt")
     rc = export_main(["--ckpt", str(tmp_path / "best.ckpt"), "--out", str(tmp_path / "export"),
-                      "--metrics", str(tmp_path / "export.json")])
+                      "--metrics", str(tmp_path / "export.json"), "--params", str(REPO / "params.yaml"),
+                      "--variant", "obstacle_gradient"])
+    return model, tmp_path, rc
+
+
+def test_real_predictor_export_cli(real_export: tuple[nn.Module, Path, int]) -> None:
+    from pipeline.export import main as export_main
+
+    model, tmp_path, rc = real_export
     metrics = json.loads((tmp_path / "export.json").read_text())
     assert rc == 0 and metrics["parity"]["ok"], metrics["parity"]
     assert metrics["num_parameters"] == sum(p.numel() for p in model.parameters())
@@ -109,8 +133,9 @@ def test_no_waypoint_beyond_first_obstacle(exported: tuple[nn.Module, dict], suf
     om, first = _staircase_map()
     wps = pred.from_obstacle_map(om, heading=1.0, position=[2.0, 0.1, -1.0])
     assert 1 <= len(wps) <= 5
+    assert pred.decode_config.include_first  # the exported (params) settings: the first obstacle cell is reachable
     for w in wps:
-        assert w["col"] < first[w["row"]]
+        assert w["col"] <= first[w["row"]]
         assert w["angle_rad"] == pytest.approx(w["row"] * cv.ANGLE_BIN)
         assert w["distance_m"] == pytest.approx(0.25 * (w["col"] + 1))
         xz = cv.cell_to_world(np.array([2.0, -1.0]), 1.0, w["row"], w["col"])
@@ -118,7 +143,13 @@ def test_no_waypoint_beyond_first_obstacle(exported: tuple[nn.Module, dict], suf
     # the far-preferring stand-in picks unobstructed rows at the far edge
     assert all(w["col"] == 11 for w in wps if first[w["row"]] == 12)
     batch = pred.from_obstacle_map(np.stack([om, np.ones_like(om)]), heading=[0.0, 0.5])
-    assert len(batch) == 2 and batch[1] == []  # an all-obstacle map has no reachable cell
+    # an all-obstacle map: only the first obstacle cells (column 0) are reachable, ...
+    assert len(batch) == 2 and batch[1] and {w["col"] for w in batch[1]} == {0}
+    # ... and none when the first obstacle cell is excluded
+    import dataclasses
+
+    strict = WaypointPredictor(metrics[f"{suffix}_path"], dataclasses.replace(pred.decode_config, include_first=False))
+    assert strict.from_obstacle_map(np.ones_like(om)) == []
 
 
 def test_from_depth_panorama_and_cli(exported: tuple[nn.Module, dict], tmp_path: Path,
@@ -136,7 +167,7 @@ def test_from_depth_panorama_and_cli(exported: tuple[nn.Module, dict], tmp_path:
     assert om.shape == (120, 12) and om.any()
     first = np.where(om.any(axis=1), om.argmax(axis=1), 12)
     wps = pred.from_depth_panorama(depth, 1.25, 90.0)
-    assert wps and all(wp["col"] < first[wp["row"]] for wp in wps)
+    assert wps and all(wp["col"] <= first[wp["row"]] for wp in wps)
 
     np.save(tmp_path / "map.npy", _staircase_map()[0])
     assert predict_main(["--model", metrics["pt2_path"], "--obstacle-map", str(tmp_path / "map.npy")]) == 0
@@ -182,3 +213,194 @@ def test_bad_obstacle_map_shape(exported: tuple[nn.Module, dict]) -> None:
     with pytest.raises(InputError, match="120, 12"):
         pred.from_obstacle_map(np.zeros((12, 120)))
     assert not math.isnan(pred.logits(np.zeros((120, 12))).sum())
+
+
+# --- the exported model carries its decode and obstacle-map settings (sidecar JSON) ------------
+
+def _evaluate_decode(params: dict):
+    """The decode settings the evaluate stage uses (its own params section and dataclass)."""
+    from pipeline.params import build, section
+    from pipeline.stages.evaluate import EvaluateStage
+
+    return build(EvaluateStage, section(params, "evaluate"), "evaluate").decode
+
+
+@pytest.fixture(scope="module")
+def realistic_maps() -> np.ndarray:
+    """Gradient obstacle maps rendered in a small procedural house with params' obstacle settings,
+    plus a map blocked from column 4 everywhere and the staircase map."""
+    from pipeline.obstacle_map import ObstacleConfig, obstacle_maps
+    from pipeline.params import build, section
+    from pipeline.render import PanoramaRenderer, RenderConfig
+    from pipeline.scenes.procedural import HouseConfig, generate_house
+    from tests.test_render import small_embodiment
+
+    cfg = build(ObstacleConfig, section(_params(), "obstacle_maps"), "obstacle_maps")
+    mesh, meta = generate_house(3, HouseConfig(area_range=(40, 60), rooms_range=(3, 4), max_levels=1))
+    body = small_embodiment(size=64)
+    renderer = PanoramaRenderer(mesh, body, RenderConfig(rgb=False, nthreads=1))
+    maps = []
+    for room in meta["rooms"]:
+        for dx, dz in ((0.0, 0.0), (0.6, 0.3), (-0.5, 0.7)):
+            pos = np.asarray(room["seed_point"], np.float64) + np.array([dx, 0.0, dz])
+            depth = renderer.render_depth(pos, 0.7 * len(maps))
+            maps.append(obstacle_maps(depth, renderer.intrinsics, body.camera_height, cfg)[0])
+    blocked4 = np.zeros((120, 12), np.uint8)
+    blocked4[:, 4:] = 1
+    return np.stack(maps + [blocked4, _staircase_map()[0]]).astype(np.float32)
+
+
+@pytest.fixture(scope="module")
+def exported_with_params(exported, real_export) -> dict[str, tuple[nn.Module, dict]]:
+    """The stand-in (export_model) and a small real predictor (the CLI), both with params.yaml metadata."""
+    model, tmp_path, _ = real_export
+    real = {f"{s}_path": str(tmp_path / "export" / f"predictor.{s}") for s in ("pt2", "onnx")}
+    return {"far_bias": exported, "real": (model, real)}
+
+
+@pytest.mark.parametrize("name", ["far_bias", "real"])
+@pytest.mark.parametrize("suffix", ["pt2", "onnx"])
+def test_api_decodes_the_same_cells_as_evaluate(exported_with_params, realistic_maps, name: str, suffix: str) -> None:
+    from pipeline.model.decoding import decode
+
+    model, metrics = exported_with_params[name]
+    pred = WaypointPredictor(metrics[f"{suffix}_path"])  # no decode arguments: the exported settings
+    with torch.no_grad():
+        logits = model(torch.from_numpy(realistic_maps)).numpy()
+    expect = decode(logits, realistic_maps, _evaluate_decode(_params()))  # the evaluate stage's decoding
+    got = pred.from_obstacle_map(realistic_maps)
+    for b in range(len(realistic_maps)):
+        assert [(w["row"], w["col"]) for w in got[b]] == expect.per_sample(b), b
+    if name == "far_bias":  # the far-preferring stand-in stops ON the first obstacle (include_first)
+        assert {w["col"] for w in got[-2]} == {4}
+
+
+def test_sidecar_records_the_settings_and_arguments_override(exported_with_params) -> None:
+    from pipeline.export import read_metadata
+    from pipeline.model.decoding import DecodeConfig
+    from pipeline.obstacle_map import ObstacleConfig
+    from pipeline.params import build, embodiment, section
+
+    params = _params()
+    _, metrics = exported_with_params["far_bias"]
+    meta = read_metadata(metrics["onnx_path"])
+    assert Path(metrics["metadata_path"]).is_file() and meta["format_version"] == 1
+    assert meta["variant"] == "obstacle_gradient" and meta["checkpoint"] == "models/obstacle_gradient/best.ckpt"
+    assert {meta["files"]["pt2"], meta["files"]["onnx"]} == {Path(metrics["pt2_path"]).name, Path(metrics["onnx_path"]).name}
+    pred = WaypointPredictor(metrics["pt2_path"])
+    assert pred.decode_config == _evaluate_decode(params)
+    assert pred.obstacle_config == build(ObstacleConfig, section(params, "obstacle_maps"), "obstacle_maps")
+    body = embodiment(params)
+    assert (pred.camera_height, pred.hfov) == (body.camera_height, body.hfov)
+    # explicit arguments still win
+    blocked4 = np.zeros((120, 12), np.uint8)
+    blocked4[:, 4:] = 1
+    assert {w["col"] for w in pred.from_obstacle_map(blocked4)} == {4}
+    strict = WaypointPredictor(metrics["pt2_path"], decode_config=DecodeConfig(include_first=False))
+    assert {w["col"] for w in strict.from_obstacle_map(blocked4)} == {3}
+
+
+def test_missing_sidecar_warns_and_bad_sidecar_is_an_input_error(exported_with_params, tmp_path: Path) -> None:
+    import shutil
+
+    from pipeline.model.decoding import DecodeConfig
+    from pipeline.obstacle_map import ObstacleConfig
+
+    import warnings
+
+    _, metrics = exported_with_params["far_bias"]
+    lone = tmp_path / "lone.onnx"
+    shutil.copy(metrics["onnx_path"], lone)
+    with pytest.warns(UserWarning, match="lone.json"):  # no sidecar: library defaults, loudly
+        assert WaypointPredictor(lone).decode_config == DecodeConfig()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # every setting given explicitly: no sidecar needed, no warning
+        WaypointPredictor(lone, decode_config=DecodeConfig(), obstacle_config=ObstacleConfig())
+    (tmp_path / "lone.json").write_text(json.dumps({"format_version": 1, "decode": {"k": "five"}}))
+    with pytest.raises(InputError, match="lone.json"):
+        WaypointPredictor(lone)
+    (tmp_path / "lone.json").write_text("{not json")
+    with pytest.raises(InputError, match="lone.json"):
+        WaypointPredictor(lone)
+
+
+def test_depth_panorama_uses_the_exported_camera(exported_with_params) -> None:
+    _, metrics = exported_with_params["far_bias"]
+    pred = WaypointPredictor(metrics["onnx_path"])
+    h = w = 48
+    k = cv.pinhole_intrinsics(w, h, pred.hfov)
+    b = (np.arange(h) + 0.5 - k[1, 2]) / k[1, 1]
+    floor = np.where(b > 0, pred.camera_height / np.maximum(b, 1e-6), np.inf)
+    depth = np.broadcast_to(np.minimum(floor, 1.2)[None, :, None], (12, h, w)).astype(np.float32)
+    assert pred.from_depth_panorama(depth) == pred.from_depth_panorama(depth, pred.camera_height, pred.hfov)
+
+
+# --- a failing parity fails the export (library, CLI and stage), leaving no outputs -------------
+
+
+def _fail_parity(monkeypatch: pytest.MonkeyPatch) -> None:
+    import pipeline.export as export_lib
+
+    monkeypatch.setattr(export_lib, "_max_abs", lambda a, b: 1.0)
+
+
+def _stage_repo(root: Path) -> None:
+    """A tiny working folder for the export stage: params.yaml, a checkpoint and a waypoint table."""
+    from pipeline.waypoint_table import WaypointRecord, write_waypoint_table
+
+    (root / "models/obstacle_gradient").mkdir(parents=True)
+    _real_checkpoint(root / "models/obstacle_gradient/best.ckpt")
+    (root / "params.yaml").write_text((REPO / "params.yaml").read_text())
+    rng = np.random.default_rng(0)
+    recs = [WaypointRecord(scene_id="s0", node_id=str(i), split="val_unseen", position=np.zeros(3), heading=0.0,
+                           obstacle_gradient=(rng.random((120, 12)) < 0.2).astype(np.uint8),
+                           obstacle_height=np.zeros((120, 12), np.uint8), open_mask=np.ones((120, 12), np.uint8),
+                           target=np.zeros((120, 12), np.float32), target_positions=np.zeros((0, 2), np.float32))
+            for i in range(8)]
+    write_waypoint_table(root / "data/waypoints/val_unseen.parquet", [recs])
+
+
+def test_export_stage_fails_on_parity(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                      capsys: pytest.CaptureFixture[str]) -> None:
+    from pipeline.stages import export as export_stage
+
+    _stage_repo(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
+    _fail_parity(monkeypatch)
+    with pytest.raises(SystemExit) as exc:
+        export_stage.main()
+    assert exc.value.code not in (0, None)
+    assert "parity" in str(exc.value.code) + capsys.readouterr().err
+    assert not (tmp_path / "models/export").exists()
+    assert not (tmp_path / "reports/export.json").exists() and not (tmp_path / "reports/export_detail.json").exists()
+
+
+@pytest.mark.slow
+def test_export_cli_fails_on_parity(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from pipeline.export import main as export_main
+
+    _real_checkpoint(tmp_path / "best.ckpt")
+    _fail_parity(monkeypatch)
+    rc = export_main(["--ckpt", str(tmp_path / "best.ckpt"), "--out", str(tmp_path / "export"),
+                      "--metrics", str(tmp_path / "export.json"), "--params", str(REPO / "params.yaml")])
+    assert rc == 1
+    out = tmp_path / "export"
+    assert not out.exists() or not any(out.iterdir())  # no model, no sidecar, no temporary folder
+    assert not (tmp_path / "export.json").exists()
+
+
+@pytest.mark.slow
+def test_export_stage_writes_models_sidecar_and_reports(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from pipeline.stages import export as export_stage
+
+    _stage_repo(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
+    export_stage.main()
+    assert sorted(p.name for p in (tmp_path / "models/export").iterdir()) == ["predictor.json", "predictor.onnx", "predictor.pt2"]
+    detail = json.loads((tmp_path / "reports/export_detail.json").read_text())
+    assert detail["onnx_path"] == "models/export/predictor.onnx" and detail["metadata_path"] == "models/export/predictor.json"
+    assert json.loads((tmp_path / "reports/export.json").read_text())["parity_ok"] is True
+    pred = WaypointPredictor(tmp_path / "models/export/predictor.onnx")
+    assert pred.decode_config == _evaluate_decode(_params()) and pred.metadata["variant"] == "obstacle_gradient"
