@@ -95,3 +95,15 @@ def test_cached_field_is_shared_per_goal() -> None:
     assert GeodesicField.cached(nav, np.array([2.0, 0.0, 1.0])) is not a
     safe = GeodesicField.cached(nav, np.array([1.0, 0.0, 1.0]), wall_margin=0.25, wall_penalty=2.0)
     assert safe is not a and np.all(safe.dist[np.isfinite(a.dist)] >= a.dist[np.isfinite(a.dist)] - 1e-9)
+
+
+def test_goal_in_the_wall_margin_is_still_reachable() -> None:
+    """A goal 5 cm from a wall (inside the agent-radius margin, not navigable) is reached
+    through the navigable cells within 0.5 m of it: finite, a little above the straight line."""
+    nav = box_room().nav
+    goal = np.array([0.05, 0.0, 2.0])
+    assert not nav.is_navigable(goal[None])[0]
+    p = np.array([[2.0, 0.0, 2.0], [0.3, 0.0, 2.0]])
+    d = GeodesicField(nav, goal).distance(p)
+    straight = np.linalg.norm(p - goal, axis=1)
+    assert np.all(np.isfinite(d)) and np.all(d >= straight - 1e-9) and np.all(d <= straight + 0.1)
