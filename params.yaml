@@ -96,7 +96,6 @@ obstacle_maps:
   pixel_stride: 1
 
 waypoints:
-  node_heading: 0.0
   figure_nodes: 4
   heatmap:
     peak: 10.0

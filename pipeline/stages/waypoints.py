@@ -34,7 +34,15 @@ MAPS = ("gradient", "height")
 class WaypointsStage:
     heatmap: HeatmapConfig = HeatmapConfig()
     figure_nodes: int = 4  # sample nodes drawn per split
-    node_heading: float = 0.0  # must match render.node_heading
+
+
+def panorama_headings(path: str | Path) -> dict[str, float]:
+    """{node_id: heading} (radians, clockwise from +z) recorded with each panorama of a scene file:
+    the one source of a node's heading (set by the render stage, ``render.node_heading``)."""
+    from pipeline.panorama_store import PanoramaReader
+
+    with PanoramaReader(path) as reader:
+        return {n: float(h) for n, h in zip(reader.node_ids, reader.headings)}
 
 
 def _scene_records(entry, graph, split: str, stage: WaypointsStage, counters: dict, sample_out: list):
@@ -42,14 +50,18 @@ def _scene_records(entry, graph, split: str, stage: WaypointsStage, counters: di
     maps = read_obstacle_maps(entry.scene_id)
     mesh = load_scene(entry.folder)
     rc = raycasting_scene(mesh)
-    kept, dropped = scene_ground_truth(graph, nav.first_collision_distance, stage.node_heading, stage.heatmap)
-    kept = {n: gt for n, gt in kept.items() if n in maps}  # nodes without a panorama (render.max_nodes_per_scene)
     pano = str(panorama_path("data/panoramas", entry.scene_id))
-    order = list(maps)
+    recorded = panorama_headings(pano)
+    index = {n: i for i, n in enumerate(recorded)}  # position of each node in the panorama file
+    # Ground truth at the heading each panorama was rendered at; nodes without a panorama
+    # (render.max_nodes_per_scene) get a placeholder heading and are dropped just below.
+    headings = {n: recorded.get(n, 0.0) for n in graph.nodes}
+    kept, dropped = scene_ground_truth(graph, nav.first_collision_distance, headings, stage.heatmap)
+    kept = {n: gt for n, gt in kept.items() if n in maps and n in recorded}
     records = []
     for node_id, gt in kept.items():
         grad, hgt = maps[node_id]
-        records.append(to_waypoint_record(gt, entry.scene_id, node_id, split, grad, hgt, pano, order.index(node_id)))
+        records.append(to_waypoint_record(gt, entry.scene_id, node_id, split, grad, hgt, pano, index[node_id]))
         sloped = sloped_cells(rc, mesh, gt.position, gt.heading)
         for name, m in zip(MAPS, (grad, hgt)):
             reach = reachable_cells(m)
