@@ -11,7 +11,7 @@ import pytest
 from pipeline.graph import Graph, GraphConfig, generate_graph
 from pipeline.nav.episode_gen import EpisodeGenConfig, generate_episodes, round_robin
 from pipeline.nav.geodesic import geodesic_distance
-from pipeline.nav.instructions import SceneSemantics
+from pipeline.nav.landmarks import SceneSemantics
 from pipeline.navigability import NavConfig, NavigabilityModel
 from pipeline.scenes.procedural import HouseConfig, generate_house
 

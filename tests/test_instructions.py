@@ -9,13 +9,8 @@ import pytest
 
 from pipeline.navigability import NavConfig, NavigabilityModel
 from pipeline.nav.episode_gen import walkable_segments
-from pipeline.nav.instructions import (
-    LANDMARK_NAMES,
-    InstructionConfig,
-    SceneSemantics,
-    describe_path,
-    generate_instruction,
-)
+from pipeline.nav.instructions import LANDMARK_NAMES, InstructionConfig, describe_path, generate_instruction
+from pipeline.nav.landmarks import SceneSemantics
 from pipeline.scenes.builder import MeshBuilder
 
 GREY = (160, 160, 160)
@@ -99,13 +94,14 @@ def test_landmark_behind_the_walker_is_not_seen(open_room) -> None:
     """Field of view: walking away from an object (it stays behind) does not see it."""
     mesh, _ = open_room
     sem = SceneSemantics(mesh)
-    cfg = InstructionConfig(visibility_fov=120.0)
+    view = dict(camera_height=1.25, max_range=5.0)
     plant = [i for i in sem.landmarks if i.category == "plant"]
     p = np.array([[8.0, 0.0, 1.0]])
     towards = float(np.arctan2(-(9.65 - 8.0), 0.45 - 1.0) % (2 * np.pi))
-    assert sem.visibility(p, np.array([towards]), cfg, plant)[0, 0]
-    assert not sem.visibility(p, np.array([towards + np.pi]), cfg, plant)[0, 0]
-    assert not sem.visibility(p, np.array([towards]), InstructionConfig(visibility_range=1.0), plant)[0, 0]
+    assert sem.visibility(p, np.array([towards]), plant, fov_deg=120.0, **view)[0, 0]
+    assert not sem.visibility(p, np.array([towards + np.pi]), plant, fov_deg=120.0, **view)[0, 0]
+    assert sem.visibility(p, None, plant, fov_deg=120.0, **view)[0, 0]  # no heading: looks all around
+    assert not sem.visibility(p, np.array([towards]), plant, fov_deg=120.0, camera_height=1.25, max_range=1.0)[0, 0]
 
 
 def _two_rooms():
@@ -209,7 +205,7 @@ def test_wording_varies_with_the_seed_and_is_reproducible(walled) -> None:
                                        ((88, 104, 132), "blue"), ((150, 48, 46), "red"), ((128, 86, 52), "brown"),
                                        ((62, 128, 58), "green")])
 def test_color_names(rgb, name) -> None:
-    from pipeline.nav.instructions import color_name
+    from pipeline.nav.landmarks import color_name
 
     assert color_name(rgb) == name
 

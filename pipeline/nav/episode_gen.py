@@ -36,7 +36,8 @@ import numpy as np
 
 from pipeline.graph import Graph
 from pipeline.nav.episodes import Episode
-from pipeline.nav.instructions import InstructionConfig, SceneSemantics, describe_path, generate_instruction
+from pipeline.nav.instructions import InstructionConfig, describe_path, generate_instruction
+from pipeline.nav.landmarks import SceneSemantics
 
 
 @dataclasses.dataclass(frozen=True)

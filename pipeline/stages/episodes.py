@@ -64,7 +64,7 @@ class EpisodesStage:
 
 def _scene_job(job: tuple[str, str, Any, int, int, EpisodeGenConfig, InstructionConfig]) -> tuple[str, list[Episode], bool]:
     """Episodes of one scene (runs in a worker): (scene_id, episodes, label_free)."""
-    from pipeline.nav.instructions import SceneSemantics
+    from pipeline.nav.landmarks import SceneSemantics
     from pipeline.nav.scene import NavScene
 
     split, scene_id, graph, count, seed, gen_cfg, icfg = job
