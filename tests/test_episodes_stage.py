@@ -105,3 +105,35 @@ def test_stage_is_deterministic(stage_run, tmp_path, shared_data) -> None:
         os.chdir(old)
     for name in ("train.json.gz", "train_gt.json.gz", "val_unseen.json.gz"):
         assert (tmp_path / "data/episodes" / name).read_bytes() == (stage_run / "data/episodes" / name).read_bytes()
+
+
+def test_counts_spread_and_topped_up(monkeypatch) -> None:
+    """Scenes that run out of paths leave their share to the others; ids are renumbered 1..N."""
+    from types import SimpleNamespace
+
+    from pipeline.stages import episodes as stage
+
+    capacity = {"a": 2, "b": 10, "c": 10}
+    asked: list[tuple[str, int]] = []
+
+    def fake_job(job):
+        _, sid, _, count, seed, _, _ = job
+        asked.append((sid, count))
+        eps = [SimpleNamespace(scene_id=sid, k=k, seed=seed, episode_id="", trajectory_id="")
+               for k in range(min(count, capacity[sid]))]
+        return sid, eps, sid == "c"
+
+    monkeypatch.setattr(stage, "_scene_job", fake_job)
+    eps, free = stage.split_episodes("val_unseen", ["a", "b", "c"], {s: None for s in capacity}, 12, 5,
+                                     None, None, workers=1)
+    by_scene = [e.scene_id for e in eps]
+    assert len(eps) == 12 and by_scene.count("a") == 2 and by_scene.count("b") == 5 and by_scene.count("c") == 5
+    assert [e.episode_id for e in eps] == [str(i) for i in range(1, 13)]
+    assert free == {"c"}
+    # first pass: equal shares; second pass: only the scenes that filled theirs ask for more
+    assert asked[:3] == [("a", 4), ("b", 4), ("c", 4)] and {s for s, _ in asked[3:]} == {"b", "c"}
+    # each scene draws from its own derived seed, the same in every pass
+    seeds = {}
+    for e in eps:
+        seeds.setdefault(e.scene_id, set()).add(e.seed)
+    assert all(len(v) == 1 for v in seeds.values()) and len({next(iter(v)) for v in seeds.values()}) == 3
