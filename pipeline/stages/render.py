@@ -36,7 +36,8 @@ GRAPHS_DIR = Path("data/graphs")
 @dataclasses.dataclass(frozen=True)
 class RenderStage:
     workers: int = 1
-    node_heading: float = 0.0  # radians; DC-VLN renders every node at heading 0 (+z)
+    node_heading: float = 0.0  # radians; DC-VLN renders every node at heading 0 (+z). The one source:
+    # recorded with each panorama, and the waypoints stage reads it from there
     renderer: RenderConfig = RenderConfig()
     rgb_nodes: Literal["figures", "all", "none"] = "figures"
     max_nodes_per_scene: int = 0  # 0 = every node
