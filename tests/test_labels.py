@@ -19,6 +19,7 @@ BOX_F = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 
     ("sofa_01", "sofa"), ("Bed_02", "bed"), ("Couch", "sofa"), ("coffeeTable.003", "coffee_table"),
     ("Kitchen_Fridge.002", "fridge"), ("refrigerator", "fridge"), ("TV stand 1", "tv_stand"),
     ("Chairs", "chair"), ("potted_plant", "plant"), ("Kitchen Cabinet", "cabinet"), ("wall_3", "wall"),
+    ("sofa_cushion_02", "sofa"), ("Chair_Leg.001", "chair"), ("wall clock", None), ("bed_frame", "bed"), ("door_frame_01", "door_frame"),
     ("Cube.006", None), ("aws_PortraitE_01_collision-lib", None), ("", None), (None, None),
 ])
 def test_normalise_label(name, expected) -> None:
@@ -133,3 +134,33 @@ def test_unlabelled_hospital_has_no_labels(shared_data) -> None:
     mesh, meta = import_scene(path, "z", 1.0)
     assert meta["labels"]["source"] is None and meta["labels"]["labelled_faces"] == 0
     assert (mesh.face_category < 0).all() and mesh.num_faces == 55220
+
+
+def test_mp3d_house_objects_and_regions(tmp_path) -> None:
+    """An MP3D .house beside the (y-up, Habitat-frame) GLB: boxes and regions are z-up."""
+    from pipeline.scenes.labels import read_mp3d_house
+
+    _write_glb(tmp_path / "scan.glb", OBJECTS[:3])
+    # world (x, y, z) = house (x, z, -y): the sofa box [1,3]x[0,0.8]x[1,1.9] has its centre at
+    # house (2, -1.45, 0.4), axes house x / y / z with half-sizes 1, 0.45, 0.4
+    (tmp_path / "scan.house").write_text(
+        "ASCII 1.1\n"
+        "H scan house 0 0 0 0 0 2 2 1 0 1  0 0 0 0 0  0 -6 -0.1 8 0 2.5  0 0 0 0 0\n"
+        "L 0 1 - 4 -3 0  0 -6 -0.1 8 0 2.5  0 0 0 0 0\n"
+        "R 0 0 0 0 l 4 -3 0  0 -6 -0.1 8 0 2.5  2.5 0 0 0 0\n"
+        "C 0 1 couch 10 sofa 0 0 0 0 0\n"
+        "C 1 2 wall#clock 38 misc 0 0 0 0 0\n"
+        "O 0 0 0  2 -1.45 0.4  1 0 0  0 1 0  1 0.45 0.4  0 0 0 0 0 0 0 0\n"
+        "O 1 0 1  6.25 -4.25 0.25  1 0 0  0 1 0  0.25 0.25 0.25  0 0 0 0 0 0 0 0\n")
+    objects, regions = read_mp3d_house(tmp_path / "scan.house")
+    assert [o["category"] for o in objects] == ["sofa", None] and regions[0]["type"] == "living_room"
+    mesh, meta = import_scene(tmp_path / "scan.glb", "y", 1.0)
+    assert meta["labels"]["source"] == "mp3d_house" and meta["labels"]["categories"] == {"sofa": 1}
+    assert _category_in(mesh, OBJECTS[1]) == {"sofa"}
+    assert _category_in(mesh, OBJECTS[2]) == {"unknown"}  # "wall clock" is no category of ours
+    assert mesh.rooms[0]["type"] == "living_room"
+    floor_top = (mesh.face_normals()[:, 1] > 0.7) & (mesh.vertices[mesh.faces].mean(axis=1)[:, 1] > -0.01)
+    assert (mesh.face_room[floor_top] == 0).any()
+    with pytest.raises(Exception, match="ASCII 1.1"):
+        (tmp_path / "bad.house").write_text("not a house\n")
+        read_mp3d_house(tmp_path / "bad.house")

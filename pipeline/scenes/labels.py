@@ -6,16 +6,23 @@ Supported sources, tried in this order (:func:`label_faces`):
   ``<stem>.semantic.glb``: lines ``id,HEXCOLOR,"name",region`` after a header line; each
   triangle of the semantic mesh takes the object whose colour its vertex colours (``COLOR_0``)
   carry. (HM3D semantic meshes that store the colours in a texture are not supported.)
+* **MP3D** ``<stem>.house`` beside the mesh (Habitat's MP3D layout; ``ASCII 1.1``): each face
+  whose centroid lies inside an object's oriented box (``O`` lines, category from the ``C``
+  line's raw name, else its mpcat40 name; the smallest box wins) takes that category, and each
+  upward-facing face inside a region's box (``R`` lines, MP3D region codes -> room types) takes
+  that room, which also fills ``rooms`` (type, level, bounds). ``.house`` coordinates are MP3D's
+  z-up frame: the world is that frame turned y-up (Habitat's mapping) times ``scale``.
 * **Labelled glTF/GLB**: node or mesh names such as ``sofa_01``, ``Bed_02``, ``Kitchen Fridge``,
   ``coffeeTable.003``; a node without a usable name inherits its parent's label.
 
 Names are normalised to :data:`pipeline.scenes.semantics.CATEGORIES` by
-:func:`normalise_label` (lower case, split at separators, digits and camelCase, synonyms such as
-couch -> sofa, refrigerator -> fridge; the longest matching phrase wins); names that match no
+:func:`normalise_label` (lower case, split at separators, digits and camelCase; the head noun,
+i.e. the last word once part words such as ``leg`` or ``mesh`` are dropped, as the longest
+matching phrase; synonyms such as couch -> sofa, refrigerator -> fridge); names that match no
 category (``Cube.006``, ``aws_PortraitE_01_collision``) give no label. Each labelled triangle
 of the source is matched to the imported mesh's triangle with the nearest centroid (both in
 the imported y-up frame, within ``max_match`` metres), so the labels survive the importer's
-own triangle order. MP3D ``.house`` files (object boxes) are not read.
+own triangle order.
 """
 
 from __future__ import annotations
@@ -55,25 +62,37 @@ def _words(name: str) -> list[str]:
     return [w for w in re.split(r"[^a-z]+", text.lower()) if w]
 
 
+# Trailing words that name a part, a mesh variant or an export artefact, not the object.
+PART_WORDS = frozenset({
+    "leg", "legs", "cushion", "cushions", "top", "base", "frame", "handle", "part", "parts", "mesh", "geo",
+    "geometry", "lod", "collision", "lib", "obj", "model", "low", "high", "poly", "group", "grp", "node",
+    "instance", "inst", "primitive", "shape", "body", "main", "material", "mat", "default", "final",
+})
+
+
 def normalise_label(name: str | None) -> str | None:
-    """A category of :data:`CATEGORIES` for an object name, or None (see the module docstring)."""
+    """A category of :data:`CATEGORIES` for an object name, or None (see the module docstring).
+
+    The object is the name's head noun: the last word after dropping trailing part words
+    (``sofa_cushion_02`` -> sofa, ``Kitchen_Fridge.002`` -> fridge, ``wall clock`` -> None),
+    matched as the longest phrase ending there (``coffeeTable`` -> coffee_table), singular or
+    plural, directly or through :data:`SYNONYMS`.
+    """
     if not name:
         return None
     words = _words(name)
-    best: tuple[int, int, str] | None = None  # (phrase length, position, category)
-    for n in (3, 2, 1):
-        for i in range(len(words) - n + 1):
-            phrase = " ".join(words[i : i + n])
-            cat = _CATEGORY_PHRASES.get(phrase) or SYNONYMS.get(phrase)
-            if cat is None and n == 1 and phrase.endswith("s"):  # plurals: chairs, plants
-                cat = _CATEGORY_PHRASES.get(phrase[:-1]) or SYNONYMS.get(phrase[:-1])
-            if cat is not None:
-                key = (n, i, cat)
-                # longest phrase, then the last one ("kitchen_fridge" -> fridge)
-                if best is None or key[:2] > best[:2]:
-                    best = key
-        if best is not None:
-            return best[2]
+    stripped = list(words)
+    while len(stripped) > 1 and stripped[-1] in PART_WORDS:
+        stripped.pop()
+    for ws in (words, stripped):  # "door_frame" is a category before "frame" is a part word
+        for n in (3, 2, 1):
+            if len(ws) < n:
+                continue
+            phrase = " ".join(ws[-n:])
+            for cand in (phrase, phrase[:-1] if phrase.endswith("s") else None):
+                cat = (_CATEGORY_PHRASES.get(cand) or SYNONYMS.get(cand)) if cand else None
+                if cat is not None:
+                    return cat
     return None
 
 
@@ -196,17 +215,104 @@ def _hm3d_triangles(glb: Path, txt: Path) -> list[dict]:
     return out
 
 
+# ----------------------------------------------------------------------------- MP3D .house
+
+# MP3D region label codes (Matterport3D data organisation) -> room types; None: not a room.
+MP3D_REGIONS: dict[str, str | None] = {
+    "a": "bathroom", "b": "bedroom", "c": "closet", "d": "dining_room", "e": "entryway", "f": "living_room",
+    "g": "garage", "h": "hallway", "i": "library", "j": "laundry_room", "k": "kitchen", "l": "living_room",
+    "m": "meeting_room", "n": "living_room", "o": "office", "p": "porch", "r": "rec_room", "s": "stairwell",
+    "t": "bathroom", "u": "utility_room", "v": "tv_room", "w": "gym", "x": None, "y": "balcony", "z": None,
+    "B": "bar", "C": "classroom", "D": "dining_room", "S": "spa", "Z": None, "-": None,
+}
+
+
+def read_mp3d_house(path: str | Path) -> tuple[list[dict], list[dict]]:
+    """Objects ``{"name", "category", "center" (3,), "axes" (3, 3) rows, "radii" (3,)}`` and
+    regions ``{"type", "level", "lo" (3,), "hi" (3,)}`` of an MP3D ``.house`` file, in its
+    z-up frame (metres)."""
+    p = Path(path)
+    lines = p.read_text(encoding="utf-8", errors="replace").splitlines()
+    if not lines or lines[0].strip() != "ASCII 1.1":
+        raise InputError(f"{p}: not an MP3D house file (first line must be 'ASCII 1.1')")
+    cats: dict[int, tuple[str, str]] = {}
+    objects, regions = [], []
+    try:
+        for n, line in enumerate(lines[1:], start=2):
+            t = line.split()
+            if not t:
+                continue
+            if t[0] == "C":
+                cats[int(t[1])] = (t[3].replace("#", " "), t[5].replace("#", " "))
+            elif t[0] == "R":
+                v = [float(x) for x in t[9:15]]
+                regions.append({"type": MP3D_REGIONS.get(t[5][:1]), "level": int(t[2]),
+                                "lo": np.array(v[:3]), "hi": np.array(v[3:])})
+            elif t[0] == "O":
+                raw, mpcat = cats.get(int(t[3]), ("", ""))
+                a0 = np.array([float(x) for x in t[7:10]])
+                a1 = np.array([float(x) for x in t[10:13]])
+                objects.append({"name": raw or mpcat, "category": normalise_label(raw) or normalise_label(mpcat),
+                                "center": np.array([float(x) for x in t[4:7]]),
+                                "axes": np.stack([a0, a1, np.cross(a0, a1)]),
+                                "radii": np.array([float(x) for x in t[13:16]])})
+    except (IndexError, ValueError) as exc:
+        raise InputError(f"{p}: line {n}: malformed {line[:1]!r} record ({exc})") from exc
+    return objects, regions
+
+
+def _label_from_house(mesh: SceneMesh, house: Path, scale: float, margin: float = 0.05) -> tuple[SceneMesh, dict]:
+    objects, regions = read_mp3d_house(house)
+    rot = up_axis_rotation("z")  # MP3D z-up -> y-up, as Habitat maps it
+    c = mesh.vertices[mesh.faces].mean(axis=1).astype(np.float64)
+    local = (c / float(scale)) @ rot  # world -> house frame (rot is orthonormal)
+    categories = list(mesh.categories)
+    cat = mesh.face_category.copy()
+    best = np.full(mesh.num_faces, np.inf)
+    counts: dict[str, int] = {}
+    for o in objects:
+        if o["category"] is None:
+            continue
+        d = (local - o["center"]) @ o["axes"].T
+        inside = np.all(np.abs(d) <= o["radii"] + margin, axis=1)
+        vol = float(np.prod(o["radii"] + margin))
+        take = inside & (vol < best) & (mesh.face_category < 0)
+        if not take.any():
+            continue
+        if o["category"] not in categories:
+            categories.append(o["category"])
+        cat[take] = categories.index(o["category"])
+        best[take] = vol
+        counts[o["category"]] = counts.get(o["category"], 0) + 1
+    rooms, room = list(mesh.rooms), mesh.face_room.copy()
+    up = mesh.face_normals()[:, 1] > 0.7
+    for r in regions:
+        if r["type"] is None:
+            continue
+        corners = np.stack([r["lo"], r["hi"]]) @ rot.T * float(scale)
+        lo, hi = corners.min(axis=0), corners.max(axis=0)
+        inside = up & (room < 0) & np.all((c >= lo - [0, 0.3, 0]) & (c <= hi), axis=1)
+        rooms.append({"type": r["type"], "level": r["level"], "bounds": [lo.tolist(), hi.tolist()]})
+        room[inside] = len(rooms) - 1
+    out = SceneMesh(mesh.vertices, mesh.faces, cat, room, mesh.face_color, categories, rooms)
+    return out, {"source": "mp3d_house", "objects": int(sum(counts.values())), "labelled_faces": int((cat >= 0).sum()),
+                 "categories": counts, "rooms": len(rooms)}
+
+
 # ----------------------------------------------------------------------------- labelling
 
 
 def label_faces(mesh: SceneMesh, path: str | Path, up_axis: str, scale: float, max_match: float = 0.05) -> tuple[SceneMesh, dict]:
     """``mesh`` (imported from ``path`` with ``up_axis``/``scale``) with ``face_category`` and
     ``categories`` filled from the labels found (see the module docstring), and a summary
-    ``{"source": "hm3d_semantic" | "gltf_names" | None, "objects", "labelled_faces", "categories"}``.
+    ``{"source": "mp3d_house" | "hm3d_semantic" | "gltf_names" | None, "objects", "labelled_faces",
+    "categories"}`` (MP3D also fills ``face_room`` and ``rooms``).
     Faces already labelled and faces without a match keep their value."""
     p = Path(path)
     stem = p.name[: -len(p.suffix)]
     txt, sem_glb = p.with_name(stem + ".semantic.txt"), p.with_name(stem + ".semantic.glb")
+    if p.with_name(stem + ".house").is_file():
+        return _label_from_house(mesh, p.with_name(stem + ".house"), scale)
     source, prims = None, []
     if txt.is_file() and sem_glb.is_file():
         source, prims = "hm3d_semantic", _hm3d_triangles(sem_glb, txt)
