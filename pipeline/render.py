@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Sequence
 
 import numpy as np
 
@@ -119,6 +120,30 @@ class _RayBundle:
             self._origin = o.copy()
         return self.rays
 
+    def view_rays(self, views: tuple[int, ...] | None, origin: np.ndarray, heading: float) -> tuple[np.ndarray, np.ndarray]:
+        """Rays and ``inv_norm`` of the views ``views`` (all 12 when None), in that order.
+
+        A subset is gathered from the full bundle after :meth:`set_pose`, so its rays are
+        bit-identical to the same views of the full cast."""
+        rays = self.set_pose(origin, heading)
+        if views is None:
+            return rays, self.inv_norm
+        idx = np.asarray(views, np.intp)
+        return rays[idx], self.inv_norm[idx]
+
+
+def select_views(views: Sequence[int] | None) -> tuple[int, ...] | None:
+    """Normalise a view selection: None (all 12) or sorted unique view indices in 0..11.
+
+    Raises ValueError on an index outside 0..11. The full set normalises to None."""
+    if views is None:
+        return None
+    out = tuple(sorted({int(k) for k in views}))
+    bad = [k for k in out if not 0 <= k < NUM_VIEWS]
+    if bad:
+        raise ValueError(f"view indices must be in 0..{NUM_VIEWS - 1}, got {bad}")
+    return None if len(out) == NUM_VIEWS else out
+
 
 def depth_from_hits(t_hit: np.ndarray, min_depth: float, max_depth: float, out: np.ndarray | None = None) -> np.ndarray:
     """Apply the depth rule to ray parameters (z-depth, inf on miss): see the module docstring.
@@ -171,7 +196,8 @@ class _FaceShader:
         """uint8 (..., 3) colours for rays cast from the origin of the last :meth:`set_origin`."""
         shape = t_hit.shape
         t, ids, inv = t_hit.reshape(-1), primitive_ids.reshape(-1), inv_norm.reshape(-1)
-        sel, w, tmp, col = self.sel, self.w, self.tmp, self.col
+        n = t.size  # all 12 views or a subset: the buffers' prefix
+        sel, w, tmp, col = self.sel[:n], self.w[:n], self.tmp[:n], self.col[:n]
         np.minimum(ids, self.miss, out=sel)  # Open3D's invalid id is 2**32 - 1
         with np.errstate(divide="ignore", invalid="ignore"):
             np.copyto(sel, self.miss, where=~(t <= np.float32(max_depth)))
@@ -232,32 +258,38 @@ class PanoramaRenderer:
         t = self._o3d_cast(rays)["t_hit"].numpy()
         return depth_from_hits(t, self.embodiment.min_depth, self.embodiment.max_depth)
 
-    def render_rgb(self, foot: np.ndarray, heading: float) -> np.ndarray:
-        """(12, h, w, 3) uint8 shaded RGB views (misses and hits beyond max_depth black)."""
+    def render_rgb(self, foot: np.ndarray, heading: float, views: Sequence[int] | None = None) -> np.ndarray:
+        """(12, h, w, 3) uint8 shaded RGB views (misses and hits beyond max_depth black).
+
+        ``views``: cast only these view indices (0..11); the result is then (len, h, w, 3) in
+        ascending view order (:func:`select_views`), pixel-identical to those views of the full
+        panorama."""
         if self.rgb_rays is None:  # built lazily when the config has rgb=False
             e = self.embodiment
             self.rgb_rays = _RayBundle(e.rgb_width, e.rgb_height, e.hfov)
         if self._shader is None:
             self._shader = _FaceShader(self.mesh, self._sun, self.config, self.rgb_rays.inv_norm.size)
         origin = self.camera_origin(foot)
-        rays = self.rgb_rays.set_pose(origin, float(heading))
+        rays, inv_norm = self.rgb_rays.view_rays(select_views(views), origin, float(heading))
         ans = self._o3d_cast(rays)
         self._shader.set_origin(origin.astype(np.float32))  # the origin the rays were cast from
-        return self._shader.shade(ans["t_hit"].numpy(), ans["primitive_ids"].numpy(), self.rgb_rays.inv_norm,
+        return self._shader.shade(ans["t_hit"].numpy(), ans["primitive_ids"].numpy(), inv_norm,
                                   self.embodiment.max_depth)
 
-    def render_rgb_with_ids(self, foot: np.ndarray, heading: float, shade: bool = True) -> tuple[np.ndarray | None, np.ndarray]:
+    def render_rgb_with_ids(self, foot: np.ndarray, heading: float, shade: bool = True,
+                            views: Sequence[int] | None = None) -> tuple[np.ndarray | None, np.ndarray]:
         """RGB views and the hit triangle of every pixel, from one cast of the RGB rays.
 
         Returns ``(rgb, ids)``: ``rgb`` (12, h, w, 3) uint8 as :meth:`render_rgb` (None when
         ``shade`` is false: ids only, cheaper) and ``ids`` (12, h, w) int64 face index into the
         mesh, -1 where the ray misses or hits beyond ``max_depth`` (the pixels RGB leaves black).
+        ``views`` as in :meth:`render_rgb` (leading axis = the selected views, ascending).
         """
         if self.rgb_rays is None:
             e = self.embodiment
             self.rgb_rays = _RayBundle(e.rgb_width, e.rgb_height, e.hfov)
         origin = self.camera_origin(foot)
-        rays = self.rgb_rays.set_pose(origin, float(heading))
+        rays, inv_norm = self.rgb_rays.view_rays(select_views(views), origin, float(heading))
         ans = self._o3d_cast(rays)
         t, prim = ans["t_hit"].numpy(), ans["primitive_ids"].numpy()
         with np.errstate(invalid="ignore"):
@@ -268,7 +300,7 @@ class PanoramaRenderer:
             if self._shader is None:
                 self._shader = _FaceShader(self.mesh, self._sun, self.config, self.rgb_rays.inv_norm.size)
             self._shader.set_origin(origin.astype(np.float32))
-            rgb = self._shader.shade(t, prim, self.rgb_rays.inv_norm, self.embodiment.max_depth)
+            rgb = self._shader.shade(t, prim, inv_norm, self.embodiment.max_depth)
         return rgb, ids
 
     def render(self, foot: np.ndarray, heading: float = 0.0) -> Panorama:

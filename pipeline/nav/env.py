@@ -22,14 +22,15 @@ of the hit triangles, a privileged **oracle detector** (ground truth, not a perc
 from __future__ import annotations
 
 import dataclasses
+from typing import Sequence
 
 import numpy as np
 
-from pipeline.conventions import wrap_angle
+from pipeline.conventions import NUM_VIEWS, wrap_angle
 from pipeline.nav.camera import Camera, Pose, panorama_cameras
 from pipeline.nav.scene import NavScene
 from pipeline.params import Embodiment
-from pipeline.render import PanoramaRenderer, RenderConfig
+from pipeline.render import PanoramaRenderer, RenderConfig, select_views
 
 ACTIONS = ("stop", "move_forward", "turn_left", "turn_right")  # index = VLN-CE action id
 MAX_STEPS = 500
@@ -62,12 +63,15 @@ class StepResult:
 class Observation:
     """A panorama from one pose. Views are clockwise from the agent's heading (view 0 = front).
 
-    ``depth`` (12, H, W) float32 z-depth metres (0 = no hit) or None; ``rgb`` (12, h, w, 3) uint8
-    or None. ORACLE DETECTOR (from the hit triangles of the RGB-resolution rays; -1 = miss or
-    unknown): ``category`` (12, h, w) int16 index into ``NavScene.categories``, ``instance``
-    (12, h, w) int32 object id, ``room`` (12, h, w) int16 index into ``NavScene.rooms``, ``face``
-    (12, h, w) int64 triangle id. ``depth_cameras`` / ``cameras`` (12 each): intrinsics and pose
-    of the depth and the RGB/semantic views (see ``pipeline/nav/camera.py``).
+    ``depth`` (12, H, W) float32 z-depth metres (0 = no hit) or None. ``views``: the view
+    indices (ascending) whose RGB and semantics were cast; the RGB/semantic arrays hold those
+    views only, row ``i`` = view ``views[i]`` (all 12 by default, then row = view index; use
+    :meth:`row` to index by view). ``rgb`` (V, h, w, 3) uint8 or None. ORACLE DETECTOR (from the
+    hit triangles of the RGB-resolution rays; -1 = miss or unknown): ``category`` (V, h, w) int16
+    index into ``NavScene.categories``, ``instance`` (V, h, w) int32 object id, ``room``
+    (V, h, w) int16 index into ``NavScene.rooms``, ``face`` (V, h, w) int64 triangle id.
+    ``depth_cameras`` / ``cameras`` (always 12 each): intrinsics and pose of the depth and the
+    RGB/semantic views (see ``pipeline/nav/camera.py``).
     """
 
     pose: Pose
@@ -79,12 +83,20 @@ class Observation:
     face: np.ndarray | None
     depth_cameras: list[Camera]
     cameras: list[Camera]
+    views: tuple[int, ...] = tuple(range(NUM_VIEWS))
+
+    def row(self, k: int) -> int:
+        """Row of view ``k`` (0..11) in the RGB/semantic arrays; ValueError if it was not cast."""
+        try:
+            return self.views.index(int(k))
+        except ValueError:
+            raise ValueError(f"view {k} was not rendered (observe(views=...) cast views {list(self.views)})") from None
 
     def labels_in_view(self, k: int, names: list[str], min_pixels: int = 1) -> list[str]:
         """ORACLE: category names with at least ``min_pixels`` pixels in view ``k``, most pixels first."""
         if self.category is None:
             raise ValueError("observation has no semantics (observe(semantics=True))")
-        c = self.category[k].ravel()
+        c = self.category[self.row(k)].ravel()
         counts = np.bincount(c[c >= 0].astype(np.int64), minlength=len(names))
         order = np.argsort(-counts, kind="stable")
         return [names[i] for i in order if counts[i] >= min_pixels and i < len(names)]
@@ -238,28 +250,33 @@ class NavEnv:
             self._renderer = PanoramaRenderer(self.scene.mesh, self.embodiment, self._render_config)
         return self._renderer
 
-    def observe(self, rgb: bool = True, semantics: bool = True, depth: bool = True) -> Observation:
+    def observe(self, rgb: bool = True, semantics: bool = True, depth: bool = True,
+                views: Sequence[int] | None = None) -> Observation:
         """The 12-view panorama from the current pose; see :class:`Observation`.
 
         ``semantics`` are ORACLE labels (ground-truth triangle ids), at the RGB resolution.
+        ``views``: view indices (0..11) for which RGB and semantics are cast (None = all 12);
+        depth is always all 12 views. The cast views are pixel-identical to the full panorama's.
         """
         self._require()
         e = self.embodiment
         pose = self.pose
         r = self.renderer
+        sel = select_views(views)
         d = r.render_depth(pose.position, pose.heading) if depth else None
         img = cat = inst = room = face = None
         if semantics:
-            img, face = r.render_rgb_with_ids(pose.position, pose.heading, shade=rgb)
+            img, face = r.render_rgb_with_ids(pose.position, pose.heading, shade=rgb, views=sel)
             hit = face >= 0
             fc = np.maximum(face, 0)
             cat = np.where(hit, self.scene.mesh.face_category[fc], -1).astype(np.int16)
             inst = np.where(hit, self.scene.face_instance[fc], -1).astype(np.int32)
             room = np.where(hit, self.scene.mesh.face_room[fc], -1).astype(np.int16)
         elif rgb:
-            img = r.render_rgb(pose.position, pose.heading)
+            img = r.render_rgb(pose.position, pose.heading, views=sel)
         return Observation(
             pose, d, img, cat, inst, room, face,
             panorama_cameras(pose, e.depth_width, e.depth_height, e.hfov, e.camera_height),
             panorama_cameras(pose, e.rgb_width, e.rgb_height, e.hfov, e.camera_height),
+            tuple(range(NUM_VIEWS)) if sel is None else sel,
         )

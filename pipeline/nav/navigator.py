@@ -2,14 +2,17 @@
 
 Per high-level step (paper Algorithm 1 and "MLLM-Based Planner"):
 
-1. **Observe** the 12-view panorama at the agent's pose: depth only when GraphUpdate will predict
-   (the current node is unvisited and the source reads depth), RGB only when the policy looks at
-   images (``policy.needs_images``, default True), and the ORACLE semantics for the option labels
-   unless the policy says it does not read them (``policy.needs_semantics``, default True; an
-   MLLM policy sees only the prompt, and the per-pixel labels are most of the render time).
+1. **Observe** the panorama at the agent's pose: depth (all 12 views) only when GraphUpdate will
+   predict (the current node is unvisited and the source reads depth), RGB only when the policy
+   looks at images (``policy.needs_images``, default True), and the ORACLE semantics for the
+   option labels unless the policy says it does not read them (``policy.needs_semantics``,
+   default True; an MLLM policy sees only the prompt, and the per-pixel labels are most of the
+   render time).
 2. **GraphUpdate** (:meth:`TopoGraph.update`): at an unvisited node the waypoint source predicts
    world waypoints that the merging module folds into the graph; at a visited node its stored
-   neighbours are reused.
+   neighbours are reused. Then RGB and semantics are cast for the views the step reads only:
+   the four prompt views, plus, with semantics, the :func:`label_view` of each option
+   (:func:`semantic_views`); the result is identical to casting all 12.
 3. **Options**: the current node's graph neighbours, ordered front first (by absolute relative
    angle), each with its direction (front/right/back/left: which of views 0/3/6/9 is nearest its
    relative angle), distance, visited flag and ORACLE labels (object categories in a window of
@@ -43,7 +46,7 @@ from typing import Any, Callable
 import numpy as np
 
 from pipeline import conventions as cv
-from pipeline.nav.camera import Pose, best_view, project, view_camera
+from pipeline.nav.camera import Camera, Pose, best_view, project, view_camera
 from pipeline.nav.controller import go_to
 from pipeline.nav.env import EpisodeResult, NavEnv, Observation
 from pipeline.nav.prompt import (
@@ -98,13 +101,31 @@ def _signed(angle: float) -> float:
     return float(math.remainder(angle, 2.0 * math.pi))
 
 
+def label_view(point: np.ndarray, pose: Pose, camera: Camera, hfov: float) -> int:
+    """The view (0..11) :func:`option_labels` reads for a floor point, -1 when none sees it.
+
+    Chosen by bearing: the view that sees the point raised to camera height most centrally (so
+    near points count too). ``camera``: any RGB view camera of the panorama at ``pose`` (its
+    size and height are used)."""
+    cam_h = float(camera.position[1] - np.asarray(pose.position, np.float64).reshape(3)[1])
+    raised = np.asarray(point, np.float64).reshape(3) + np.array([0.0, cam_h, 0.0])
+    return best_view(raised, pose, camera.width, camera.height, hfov, cam_h)
+
+
+def semantic_views(points: np.ndarray, pose: Pose, camera: Camera, hfov: float) -> tuple[int, ...]:
+    """Views whose ORACLE labels a step reads: the four prompt views (view labels) and the
+    :func:`label_view` of every option point (N, 3) (its option labels), ascending."""
+    ks = {label_view(p, pose, camera, hfov) for p in np.asarray(points, np.float64).reshape(-1, 3)}
+    return tuple(sorted(set(DIRECTION_VIEWS.values()) | {k for k in ks if k >= 0}))
+
+
 def option_labels(obs: Observation, point: np.ndarray, categories: list[str], min_pixels: int,
                   hfov: float) -> list[str]:
     """ORACLE: object categories around a floor point in the view that looks most directly at it.
 
-    The view is chosen by bearing (the point raised to camera height, so near points count too);
-    the window is +-1/5 of the image width around the point's column, from the top half down to
-    just below its floor pixel (the whole lower image when the floor point is below the view).
+    The view is :func:`label_view` (it must be one of ``obs.views``); the window is +-1/5 of the
+    image width around the point's column, from the top half down to just below its floor pixel
+    (the whole lower image when the floor point is below the view).
     """
     if obs.category is None:
         return []
@@ -112,7 +133,7 @@ def option_labels(obs: Observation, point: np.ndarray, categories: list[str], mi
     cam_h = float(cams[0].position[1] - obs.pose.position[1])
     raised = np.asarray(point, np.float64).reshape(3) + np.array([0.0, cam_h, 0.0])
     w, h = cams[0].width, cams[0].height
-    k = best_view(raised, obs.pose, w, h, hfov, cam_h)
+    k = label_view(point, obs.pose, cams[0], hfov)
     if k < 0:
         return []
     uv, depth, ok = project(np.asarray(point, np.float64).reshape(1, 3), cams[k])
@@ -120,7 +141,7 @@ def option_labels(obs: Observation, point: np.ndarray, categories: list[str], mi
     v_bottom = float(uv[0, 1]) + h / 10.0 if ok[0] else float(h)
     u0, u1 = int(max(0, u - w / 5.0)), int(min(w, u + w / 5.0 + 1))
     v0, v1 = int(h / 4.0), int(min(h, max(v_bottom, h / 4.0 + 1)))
-    c = obs.category[k, v0:v1, u0:u1].ravel()
+    c = obs.category[obs.row(k), v0:v1, u0:u1].ravel()
     c = c[c >= 0].astype(np.int64)
     counts = np.bincount(c, minlength=len(categories)) if c.size else np.zeros(len(categories), np.int64)
     order = np.argsort(-counts, kind="stable")
@@ -174,7 +195,7 @@ def prompt_views(obs: Observation, graph: TopoGraph, options: list[ActionOption]
         return {}
     ids = [o.node_id for o in options]
     pts = np.stack([graph.position(i) for i in ids]) if ids else np.zeros((0, 3))
-    return {d: draw_option_ids(obs.rgb[k], pts, ids, obs.pose, k, hfov, camera_height)
+    return {d: draw_option_ids(obs.rgb[obs.row(k)], pts, ids, obs.pose, k, hfov, camera_height)
             for d, k in DIRECTION_VIEWS.items()}
 
 
@@ -238,19 +259,32 @@ def run_navigator_episode(
             break
         tm = {k: 0.0 for k in ("render", "obstacle_map", "prediction", "prompt", "policy", "walking")}
         predict = graph.needs_waypoints(current)
-        t0 = time.perf_counter()
-        obs = env.observe(rgb=needs_images, semantics=needs_semantics,
-                          depth=predict and bool(getattr(waypoint_source, "needs_depth", True)))
-        tm["render"] = time.perf_counter() - t0
+        pose = env.pose
+        depth = None
+        if predict and bool(getattr(waypoint_source, "needs_depth", True)):
+            t0 = time.perf_counter()
+            depth = env.observe(rgb=False, semantics=False, depth=True).depth  # all 12 views (obstacle map)
+            tm["render"] = time.perf_counter() - t0
         n_waypoints = None
         if predict:
-            out = waypoint_source.predict(obs.depth, obs.pose, env.nav, scene.scene_id)
+            out = waypoint_source.predict(depth, pose, env.nav, scene.scene_id)
             tm["obstacle_map"] = out.timings.get("obstacle_map", 0.0)
             tm["prediction"] = out.timings.get("prediction", 0.0)
             n_waypoints = len(out.waypoints)
             graph.update(current, out.waypoints)
         else:
             graph.update(current, None)
+
+        t0 = time.perf_counter()  # RGB / semantics of the views this step reads only (options known now)
+        views = tuple(DIRECTION_VIEWS.values())
+        if needs_semantics:
+            nbrs = graph.neighbours(current)
+            pts = np.stack([graph.position(i) for i in nbrs]) if nbrs else np.zeros((0, 3))
+            views = semantic_views(pts, pose, view_camera(0, pose, emb.rgb_width, emb.rgb_height, emb.hfov,
+                                                          emb.camera_height), emb.hfov)
+        obs = dataclasses.replace(env.observe(rgb=needs_images, semantics=needs_semantics, depth=False, views=views),
+                                  depth=depth)
+        tm["render"] += time.perf_counter() - t0
 
         t0 = time.perf_counter()
         options = build_options(graph, current, obs, scene, config.label_min_pixels, emb.hfov)
