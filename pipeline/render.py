@@ -91,6 +91,23 @@ def rotate_about_up(directions: np.ndarray, heading: float) -> np.ndarray:
     return directions @ rot
 
 
+_BASE_RAYS: dict[tuple[int, int, float], tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _base_rays(width: int, height: int, hfov_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """Read-only heading-0 directions (12, H, W, 3) and their ``1 / |d|`` (12, H, W), float32,
+    computed once per resolution (a fresh renderer per episode reuses them)."""
+    key = (int(width), int(height), float(hfov_deg))
+    got = _BASE_RAYS.get(key)
+    if got is None:
+        base = view_ray_directions(width, height, hfov_deg, 0.0)
+        inv_norm = (1.0 / np.linalg.norm(base.astype(np.float64), axis=-1)).astype(np.float32)
+        base.setflags(write=False)
+        inv_norm.setflags(write=False)
+        got = _BASE_RAYS.setdefault(key, (base, inv_norm))
+    return got
+
+
 class _RayBundle:
     """Preallocated (12, H, W, 6) float32 rays for one resolution; origins change per node.
 
@@ -99,11 +116,10 @@ class _RayBundle:
     """
 
     def __init__(self, width: int, height: int, hfov_deg: float) -> None:
-        self.base = view_ray_directions(width, height, hfov_deg, 0.0)
+        self.base, self.inv_norm = _base_rays(width, height, hfov_deg)
         self.rays = np.empty(self.base.shape[:-1] + (6,), np.float32)
         self.rays[..., 3:] = self.base
         self.heading = 0.0
-        self.inv_norm = (1.0 / np.linalg.norm(self.base.astype(np.float64), axis=-1)).astype(np.float32)
         flat = self.rays.reshape(-1, 6)
         self._origin_xy = flat.view(np.float64)[:, 0]  # (x, y) of each origin as one 8-byte word
         self._origin_z = flat[:, 2]
@@ -123,13 +139,17 @@ class _RayBundle:
     def view_rays(self, views: tuple[int, ...] | None, origin: np.ndarray, heading: float) -> tuple[np.ndarray, np.ndarray]:
         """Rays and ``inv_norm`` of the views ``views`` (all 12 when None), in that order.
 
-        A subset is gathered from the full bundle after :meth:`set_pose`, so its rays are
-        bit-identical to the same views of the full cast."""
-        rays = self.set_pose(origin, heading)
+        All 12: the bundle itself (:meth:`set_pose`). A subset: a new array of those views only
+        (the bundle is untouched), rotated from the same heading-0 directions by the same
+        per-row product, so its rays are bit-identical to those views of the full bundle."""
         if views is None:
-            return rays, self.inv_norm
+            return self.set_pose(origin, heading), self.inv_norm
         idx = np.asarray(views, np.intp)
-        return rays[idx], self.inv_norm[idx]
+        base = self.base[idx]
+        rays = np.empty(base.shape[:-1] + (6,), np.float32)
+        rays[..., 3:] = base if heading == 0.0 else rotate_about_up(base, heading)
+        rays[..., :3] = np.asarray(origin, np.float32).reshape(3)
+        return rays, self.inv_norm[idx]
 
 
 def select_views(views: Sequence[int] | None) -> tuple[int, ...] | None:

@@ -249,3 +249,19 @@ def test_renderer_view_selection_is_validated():
     assert select_views([3, 0, 3]) == (0, 3)
     with pytest.raises(ValueError, match="0..11"):
         select_views([0, 12])
+
+
+def test_label_view_is_best_view_of_the_raised_point():
+    from pipeline.nav.camera import Pose, best_view, view_camera
+    from pipeline.nav.navigator import label_cameras, label_view
+
+    rng = np.random.default_rng(0)
+    pose = Pose(np.array([1.0, 0.3, -2.0]), 0.4)
+    cam0 = view_camera(0, pose, 48, 48, 90.0, 1.25)
+    cams = label_cameras(pose, cam0, 90.0)
+    cam_h = float(cam0.position[1] - pose.position[1])
+    pts = pose.position + np.column_stack([rng.uniform(-4, 4, 300), rng.uniform(-0.3, 0.3, 300),
+                                           rng.uniform(-4, 4, 300)])
+    got = [label_view(p, pose, cam0, cams) for p in pts]
+    want = [best_view(p + np.array([0.0, cam_h, 0.0]), pose, 48, 48, 90.0, cam_h) for p in pts]
+    assert got == want and len(set(got)) == 12  # every view is chosen for some point

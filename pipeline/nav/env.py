@@ -26,7 +26,7 @@ from typing import Sequence
 
 import numpy as np
 
-from pipeline.conventions import NUM_VIEWS, wrap_angle
+from pipeline.conventions import NUM_VIEWS, pinhole_intrinsics, wrap_angle
 from pipeline.nav.camera import Camera, Pose, panorama_cameras
 from pipeline.nav.scene import NavScene
 from pipeline.params import Embodiment
@@ -128,6 +128,8 @@ class NavEnv:
         self.turn = float(np.radians(embodiment.turn_angle))
         self._render_config = render_config or RenderConfig(rgb=False, nthreads=0)
         self._renderer: PanoramaRenderer | None = None
+        self._camera_key: tuple | None = None
+        self._camera_lists: tuple[list[Camera], list[Camera]] = ([], [])
         self._position: np.ndarray | None = None
         self.heading = 0.0
 
@@ -274,9 +276,20 @@ class NavEnv:
             room = np.where(hit, self.scene.mesh.face_room[fc], -1).astype(np.int16)
         elif rgb:
             img = r.render_rgb(pose.position, pose.heading, views=sel)
-        return Observation(
-            pose, d, img, cat, inst, room, face,
-            panorama_cameras(pose, e.depth_width, e.depth_height, e.hfov, e.camera_height),
-            panorama_cameras(pose, e.rgb_width, e.rgb_height, e.hfov, e.camera_height),
-            tuple(range(NUM_VIEWS)) if sel is None else sel,
-        )
+        depth_cams, cams = self._cameras(pose)
+        return Observation(pose, d, img, cat, inst, room, face, depth_cams, cams,
+                           tuple(range(NUM_VIEWS)) if sel is None else sel)
+
+    def _cameras(self, pose: Pose) -> tuple[list[Camera], list[Camera]]:
+        """The 12 depth and 12 RGB cameras at ``pose`` (built once per pose: the navigator observes
+        twice from one pose; the views share their extrinsics, only the intrinsics differ)."""
+        key = (pose.position.tobytes(), float(pose.heading))
+        if self._camera_key != key:
+            e = self.embodiment
+            cams = panorama_cameras(pose, e.rgb_width, e.rgb_height, e.hfov, e.camera_height)
+            k = pinhole_intrinsics(e.depth_width, e.depth_height, e.hfov)
+            depth = [dataclasses.replace(c, intrinsics=k, width=int(e.depth_width), height=int(e.depth_height))
+                     for c in cams]
+            self._camera_key, self._camera_lists = key, (depth, cams)
+        depth, cams = self._camera_lists
+        return list(depth), list(cams)

@@ -46,7 +46,7 @@ from typing import Any, Callable
 import numpy as np
 
 from pipeline import conventions as cv
-from pipeline.nav.camera import Camera, Pose, best_view, project, view_camera
+from pipeline.nav.camera import Camera, Pose, cam_index, panorama_cameras, project, view_camera
 from pipeline.nav.controller import go_to
 from pipeline.nav.env import EpisodeResult, NavEnv, Observation
 from pipeline.nav.prompt import (
@@ -101,31 +101,47 @@ def _signed(angle: float) -> float:
     return float(math.remainder(angle, 2.0 * math.pi))
 
 
-def label_view(point: np.ndarray, pose: Pose, camera: Camera, hfov: float) -> int:
+def label_cameras(pose: Pose, camera: Camera, hfov: float) -> list[Camera]:
+    """The 12 cameras :func:`label_view` searches for the panorama at ``pose``, built once per
+    step: ``camera`` is any RGB view camera of that panorama (its size and height above the foot)."""
+    cam_h = float(camera.position[1] - np.asarray(pose.position, np.float64).reshape(3)[1])
+    return panorama_cameras(pose, camera.width, camera.height, hfov, cam_h)
+
+
+def label_view(point: np.ndarray, pose: Pose, camera: Camera, cameras: list[Camera]) -> int:
     """The view (0..11) :func:`option_labels` reads for a floor point, -1 when none sees it.
 
     Chosen by bearing: the view that sees the point raised to camera height most centrally (so
-    near points count too). ``camera``: any RGB view camera of the panorama at ``pose`` (its
-    size and height are used)."""
+    near points count too) -- :func:`pipeline.nav.camera.best_view` of the raised point, over the
+    precomputed ``cameras`` (:func:`label_cameras`); ``camera`` as there."""
     cam_h = float(camera.position[1] - np.asarray(pose.position, np.float64).reshape(3)[1])
-    raised = np.asarray(point, np.float64).reshape(3) + np.array([0.0, cam_h, 0.0])
-    return best_view(raised, pose, camera.width, camera.height, hfov, cam_h)
+    raised = np.asarray(point, np.float64).reshape(1, 3) + np.array([0.0, cam_h, 0.0])
+    best, best_off = -1, np.inf
+    for cam in cameras:  # the loop of best_view, without rebuilding the 12 cameras per point
+        uv, _, ok = project(raised, cam)
+        if ok[0]:
+            off = float(np.hypot(uv[0, 0] - camera.width / 2.0, uv[0, 1] - camera.height / 2.0))
+            if off < best_off:
+                best, best_off = cam_index(cam, pose), off
+    return best
 
 
 def semantic_views(points: np.ndarray, pose: Pose, camera: Camera, hfov: float) -> tuple[int, ...]:
     """Views whose ORACLE labels a step reads: the four prompt views (view labels) and the
     :func:`label_view` of every option point (N, 3) (its option labels), ascending."""
-    ks = {label_view(p, pose, camera, hfov) for p in np.asarray(points, np.float64).reshape(-1, 3)}
+    cams = label_cameras(pose, camera, hfov)
+    ks = {label_view(p, pose, camera, cams) for p in np.asarray(points, np.float64).reshape(-1, 3)}
     return tuple(sorted(set(DIRECTION_VIEWS.values()) | {k for k in ks if k >= 0}))
 
 
 def option_labels(obs: Observation, point: np.ndarray, categories: list[str], min_pixels: int,
-                  hfov: float) -> list[str]:
+                  hfov: float, cameras: list[Camera] | None = None) -> list[str]:
     """ORACLE: object categories around a floor point in the view that looks most directly at it.
 
-    The view is :func:`label_view` (it must be one of ``obs.views``); the window is +-1/5 of the
-    image width around the point's column, from the top half down to just below its floor pixel
-    (the whole lower image when the floor point is below the view).
+    The view is :func:`label_view` (it must be one of ``obs.views``; ``cameras``: its
+    :func:`label_cameras`, built here when None); the window is +-1/5 of the image width around
+    the point's column, from the top half down to just below its floor pixel (the whole lower
+    image when the floor point is below the view).
     """
     if obs.category is None:
         return []
@@ -133,7 +149,7 @@ def option_labels(obs: Observation, point: np.ndarray, categories: list[str], mi
     cam_h = float(cams[0].position[1] - obs.pose.position[1])
     raised = np.asarray(point, np.float64).reshape(3) + np.array([0.0, cam_h, 0.0])
     w, h = cams[0].width, cams[0].height
-    k = label_view(point, obs.pose, cams[0], hfov)
+    k = label_view(point, obs.pose, cams[0], cameras or label_cameras(obs.pose, cams[0], hfov))
     if k < 0:
         return []
     uv, depth, ok = project(np.asarray(point, np.float64).reshape(1, 3), cams[k])
@@ -173,6 +189,7 @@ def build_options(graph: TopoGraph, current: int, obs: Observation, scene: Any, 
     """The current node's neighbours as :class:`ActionOption` records, front first."""
     pose = obs.pose
     foot = np.asarray(pose.position, np.float64)
+    cams = label_cameras(pose, obs.cameras[0], hfov) if obs.category is not None else None
     out = []
     for nid in graph.neighbours(current):
         p = graph.position(nid)
@@ -181,7 +198,7 @@ def build_options(graph: TopoGraph, current: int, obs: Observation, scene: Any, 
         out.append(ActionOption(
             node_id=nid, direction=direction_of(float(rel)), relative_angle=float(rel), distance=float(dist),
             visited=graph.nodes[nid].visited,
-            labels=option_labels(obs, p, list(scene.categories), min_pixels, hfov),
+            labels=option_labels(obs, p, list(scene.categories), min_pixels, hfov, cams),
             room=None if room is None else room.get("type"),
         ))
     out.sort(key=lambda o: (abs(_signed(o.relative_angle)), o.node_id))
