@@ -17,6 +17,8 @@ after STOP or when ``steps >= max_steps`` (500). ``trajectory`` holds the positi
 action, the start first. Observations are rendered on demand by :meth:`NavEnv.observe`: the
 12-view panorama of the render stage's camera, and per-pixel category / instance / room labels
 of the hit triangles, a privileged **oracle detector** (ground truth, not a perception model).
+RGB and labels can be cast for a subset of the views (``views``; the navigator reads 4-8 of
+the 12), pixel-identical to the full panorama's.
 """
 
 from __future__ import annotations
