@@ -170,7 +170,14 @@ def write_vlnce_episodes(root: Path, scene_id: str, n: int, seed: int) -> tuple[
 
 
 def _stage(cmd: list[str], root: Path) -> str:
-    env = dict(os.environ, PYTHONPATH=str(REPO), OWP_NO_PROGRESS="1", MLFLOW_TRACKING_URI=f"sqlite:///{root}/mlflow.db")
+    """Run a stage module in ``root`` with a snapshot of the library (``root/code``: the code, and so the
+    resume fingerprint, stays fixed while the test runs)."""
+    import shutil
+
+    code = root / "code"
+    if not code.is_dir():
+        shutil.copytree(REPO / "pipeline", code / "pipeline", ignore=shutil.ignore_patterns("__pycache__"))
+    env = dict(os.environ, PYTHONPATH=str(code), OWP_NO_PROGRESS="1", MLFLOW_TRACKING_URI=f"sqlite:///{root}/mlflow.db")
     proc = subprocess.run([sys.executable, "-m", *cmd], cwd=root, env=env, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, f"{cmd} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}"
     return proc.stdout
