@@ -22,6 +22,9 @@ TINY = {
     "waypoints": {"figure_nodes": 1},
     "evaluate": {"figure_nodes": 1},
     "export": {"parity_nodes": 8},
+    "episodes": {"counts": {"train": 6, "val_unseen": 6}},
+    "nav_reference": {"max_episodes": 4, "figures": 1, "n_boot": 200},
+    "nav": {"max_episodes": 4, "figures": 1, "n_boot": 200},
     # the held-out set: the shared test room (no ceiling), a few nodes
     "holdout": {"pattern": "simple_room.glb", "max_nodes": 8, "navigability": {"require_ceiling": False}},
 }
@@ -47,8 +50,10 @@ def make_repo(root: Path, shared_data: Path, overrides: dict) -> tuple[Path, dic
         if src.is_file():
             (root / f).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(src, root / f)
+    # ../shared beside the repo is part of its contract (params use ../shared/data/...).
+    (root.parent / "shared").symlink_to(shared_data.parent, target_is_directory=True)
     params = yaml.safe_load((root / "params.yaml").read_text())
-    _merge(params, TINY)
+    _merge(params, {k: v for k, v in TINY.items() if k in params})
     _merge(params, overrides)
     body = params["embodiment"]["presets"]["r2r_ce"]
     body.update({"depth_width": 64, "depth_height": 64, "rgb_width": 32, "rgb_height": 32})
@@ -87,15 +92,19 @@ def test_repro_produces_every_output(tiny_repo):
     assert len(list((root / "data/panoramas").glob("*.arrow"))) == 3
     assert len(list((root / "reports/figures/topdown").glob("*.png"))) == 3
     quality = json.loads((root / "reports/obstacle_maps.json").read_text())
-    assert set(quality["agreement"]) == {"gradient", "height"}
+    assert {"gradient", "height"} <= set(quality)  # headline; the full report is the detail file
+    detail = json.loads((root / "reports/obstacle_maps_detail.json").read_text())
+    assert quality["gradient"]["all_accuracy"] == detail["agreement"]["gradient"]["all"]["accuracy"]
     metrics = json.loads((root / "reports/waypoint_metrics.json").read_text())
     assert {"ours_gradient", "ours_no_mask", "ours_fixed_height", "depth_baseline", "reference"} <= set(metrics)
-    for m in metrics.values():
+    for m in (v for v in metrics.values() if isinstance(v, dict)):
         assert 0.0 <= m["pct_open"] <= 100.0 and 0.0 <= m["avg_score"] <= 10.0
     assert "%Open" in (root / "reports/waypoint_table.md").read_text()
     export = json.loads((root / "reports/export.json").read_text())
     assert (root / "models/export/predictor.onnx").is_file() and (root / "models/export/predictor.pt2").is_file()
-    assert export["parity"]
+    detail = json.loads((root / "reports/export_detail.json").read_text())
+    assert export["parity_ok"] is True and detail["parity"]["ok"] is True  # eager vs .pt2 / .onnx within atol
+    assert export["parity_max_abs_diff_onnx"] == detail["parity"]["max_abs_diff_onnx"] <= detail["parity"]["atol"]
     for variant in ("obstacle_gradient", "obstacle_height", "depth"):
         assert (root / f"models/{variant}/best.ckpt").is_file()
         assert (root / f"reports/training/{variant}/metrics.csv").is_file()
@@ -146,3 +155,90 @@ def test_dvc_experiment_gives_comparable_mlflow_runs(tiny_repo):
     runs = json.loads(out.strip().splitlines()[-1])
     assert sorted(float(v) for v in runs["lr"]) == [0.0001, 0.0003]
     assert any(runs["exp"]) and all(s == s for s in runs["score"])  # the experiment run is tagged, both scored
+
+
+def test_metrics_json_is_the_predictions_recomputed(tiny_repo):
+    """reports/waypoint_metrics.json = the metrics recomputed from data/predictions (the Parquet
+    reader + pipeline.metrics), and the markdown table shows the JSON's numbers."""
+    from pipeline.metrics.waypoint import HEADLINE_KEYS, TABLE_COLUMNS
+    from pipeline.predictions import recompute_metrics
+
+    root, _ = tiny_repo
+    saved = json.loads((root / "reports/waypoint_metrics.json").read_text())
+    again = recompute_metrics(root / "data/predictions/val_unseen.parquet", root / "data/waypoints/val_unseen.parquet")
+    rows = {k: v for k, v in saved.items() if isinstance(v, dict)}
+    assert set(again) == set(rows) and len(rows) == 5
+    for key, m in again.items():
+        for k in HEADLINE_KEYS:
+            assert rows[key][k] == pytest.approx(m[k], rel=1e-9, abs=1e-12), (key, k)
+    detail = json.loads((root / "reports/waypoint_metrics_detail.json").read_text())["rows"]
+    table = (root / "reports/waypoint_table.md").read_text().splitlines()
+    for key, m in rows.items():
+        line = next(x for x in table if x.startswith(f"| {detail[key]['label']} |"))
+        cells = [c.strip() for c in line.strip("|").split(" | ")[1:]]
+        assert len(cells) == len(TABLE_COLUMNS)
+        for (k, _), cell in zip(TABLE_COLUMNS, cells):
+            shown = cell.split(" [")[0]
+            assert shown == f"{m[k]:.2f}", (key, k, cell)
+            if f"{k}_low" in m:
+                assert cell == f"{m[k]:.2f} [{m[k + '_low']:.2f}, {m[k + '_high']:.2f}]"
+
+
+def test_panorama_index_points_at_the_node(tiny_repo):
+    """Every waypoint-table row's (panorama_path, panorama_index) is the panorama of that row's
+    scene and node, taken at that row's position."""
+    import numpy as np
+
+    from pipeline.panorama_store import PanoramaReader
+    from pipeline.waypoint_table import load_waypoint_arrays
+
+    root, _ = tiny_repo
+    checked = 0
+    for split in ("train", "val_unseen"):
+        a = load_waypoint_arrays(root / f"data/waypoints/{split}.parquet")
+        for path in sorted(set(a["panorama_path"].tolist())):
+            rows = np.flatnonzero(a["panorama_path"] == path)
+            with PanoramaReader(root / path) as reader:
+                for i in rows:
+                    j = int(a["panorama_index"][i])
+                    assert reader.scene_id == a["scene_id"][i] and reader.node_ids[j] == a["node_id"][i]
+                    np.testing.assert_allclose(reader.positions[j], a["position"][i], atol=1e-5)
+                    checked += 1
+    assert checked > 10
+
+
+def declared_metrics(root: Path) -> list[Path]:
+    """Every metrics file dvc.yaml declares (foreach stages expanded)."""
+    stages = yaml.safe_load((root / "dvc.yaml").read_text())["stages"]
+    out = []
+    for stage in stages.values():
+        items = stage.get("foreach", [None])
+        body = stage.get("do", stage)
+        for entry in body.get("metrics", []):
+            name = entry if isinstance(entry, str) else next(iter(entry))
+            for item in items:
+                out.append(root / (name if item is None else name.replace("${item}", str(item))))
+    return out
+
+
+def test_declared_metrics_stay_small(tiny_repo):
+    """The DVC metrics files together hold at most METRICS_BUDGET values (issue 10)."""
+    from tests.test_metrics_budget import METRICS_BUDGET, count_values
+
+    root, _ = tiny_repo
+    counts = {str(p.relative_to(root)): count_values(json.loads(p.read_text())) for p in declared_metrics(root)}
+    assert len(counts) >= 6 and all(counts.values()), counts
+    assert sum(counts.values()) <= METRICS_BUDGET, f"{sum(counts.values())} declared metric values: {counts}"
+
+
+# The README's comparison command: a few headline columns, one screen wide.
+EXP_SHOW = ["dvc", "exp", "show", "--no-pager", "--md", "--precision", "3", "--drop", ".*", "--keep",
+            r"Experiment|train\.common\.lr|(ours_gradient|depth_baseline)\.(pct_open|avg_score)$|parity_ok"]
+
+
+def test_exp_show_fits_a_screen(tiny_repo):
+    root, ctx = tiny_repo
+    out = subprocess.run(EXP_SHOW, cwd=root, env=ctx["env"], capture_output=True, text=True, check=True).stdout
+    lines = [x for x in out.splitlines() if x.startswith("|")]
+    assert len(lines) >= 4 and "train.common.lr" in lines[0] and "ours_gradient.pct_open" in lines[0]
+    assert max(len(x) for x in lines) <= 240, lines[0]
