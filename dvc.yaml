@@ -361,7 +361,10 @@ stages:
       - reports/figures/nav_reference
       - reports/nav_reference_episodes.json:
           cache: false
-      - reports/nav_reference.json:   # a plain out, not a DVC metric (the metrics budget of issue 10); nav_eval reads it
+      - reports/nav_reference.json:   # headline with CIs per agent and protocol; nav_eval reads it
+          cache: false
+    metrics:
+      - reports/nav_reference_metrics.json:   # official-protocol SR, SPL, nDTW, NE per agent
           cache: false
 
   nav_eval:
@@ -408,6 +411,8 @@ stages:
           cache: false
       - reports/figures/nav_eval
       - reports/nav_table.md:
+          cache: false
+      - reports/nav_metrics_detail.json:
           cache: false
     metrics:
       - reports/nav_metrics.json:

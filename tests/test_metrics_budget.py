@@ -15,7 +15,9 @@ from pipeline.stages.graphs import headline as graphs_headline
 from pipeline.stages.train import SUMMARY_KEYS, run_summary
 
 # Budget of declared metric values, all files together (tests/test_pipeline_e2e.py checks it).
-METRICS_BUDGET = 80
+# graphs 11, obstacle maps 8, training 3 x 2, export 4, waypoint metrics 37, nav_reference 12,
+# nav_eval 18: about 96 values, each a headline number a user compares across experiments.
+METRICS_BUDGET = 100
 
 
 def count_values(x) -> int:

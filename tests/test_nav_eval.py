@@ -205,7 +205,9 @@ def test_stage_on_a_real_mesh_with_a_vlnce_episode_file(tmp_path, shared_data):
     (root / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
     out = _stage(["pipeline.stages.nav_eval"], root)
     m = json.loads((root / "reports/nav_metrics.json").read_text())
-    assert m["episodes"] == 3 and m["episodes_in_file"] == 4 and m["scenes"] == 1 and not m["mllm"]
+    d = json.loads((root / "reports/nav_metrics_detail.json").read_text())
+    assert m["episodes"] == 3 and d["episodes_in_file"] == 4 and d["scenes"] == 1 and not m["mllm"]
+    assert d["official"]["success"] == m["official"]["success"]  # the headline is a subset of the detail
     assert m["policy"].startswith("grounded (offline heuristic, oracle semantics)")
     assert m["official"]["ndtw"]["mean"] is not None and 0.0 <= m["official"]["success"]["mean"] <= 1.0
     recs = read_jsonl(root / "data/nav_eval/episodes.jsonl")

@@ -107,6 +107,9 @@ def test_stage_reference_agents(workdir, monkeypatch):
     assert oracle["ndtw"]["mean"] > 0.9
     assert oracle["official"]["spl"]["mean"] > 0.85
     assert oracle["ne"]["mean"] < 0.6 and oracle["ne_infinite"] == 0
+    metrics = json.loads((Path("reports") / "nav_reference_metrics.json").read_text())  # the DVC metrics
+    assert metrics["oracle"] == {"success": 1.0, "spl": oracle["official"]["spl"]["mean"],
+                                 "ndtw": oracle["ndtw"]["mean"], "ne": oracle["ne"]["mean"]}
     rows = {(r["agent"], r["episode_id"]): r for r in detail["episodes_detail"]}
     assert len(rows) == 12
     # forward-only: episode 0 walks straight to the wall past the goal (within 3 m) and stops;

@@ -57,6 +57,7 @@ EPISODES_DIR = Path("data/episodes")
 OUT_DIR = Path("data/nav_eval")
 CACHE_DIR = OUT_DIR / "cache"
 METRICS_PATH = Path("reports/nav_metrics.json")
+DETAIL_PATH = Path("reports/nav_metrics_detail.json")  # every CI, usage detail, fallbacks: a plain out
 TABLE_PATH = Path("reports/nav_table.md")
 REFERENCE_PATH = Path("reports/nav_reference.json")
 FIGURES_DIR = Path("reports/figures/nav_eval")
@@ -105,7 +106,26 @@ def _trio(v: Any) -> Any:
 
 
 def headline(summary: dict[str, Any]) -> dict[str, Any]:
-    """The DVC-metric numbers: per protocol NE/OSR/SR/SPL/nDTW/SDTW with CIs; usage totals."""
+    """The DVC-metric numbers (kept small: tests/test_metrics_budget.py): per protocol SR and SPL
+    (SR with its CI), the official protocol's NE / OSR / nDTW means, usage totals. Everything else
+    goes to the detail report."""
+    def mean(a: dict[str, Any], k: str) -> Any:
+        v = a.get(k)
+        return {"mean": v.get("mean")} if isinstance(v, dict) else None
+
+    out: dict[str, Any] = {}
+    for p, a in summary["protocols"].items():
+        out[p] = {"success": _trio(a.get("success")), "spl": mean(a, "spl")}
+        if p == PROTOCOLS[0]:
+            out[p].update({k: mean(a, k) for k in ("ne", "oracle_success", "ndtw")})
+    u = summary["usage"]
+    out["usage"] = {k: u[k] for k in ("calls", "cached", "tokens", "cost_usd")}
+    out["fallback_rate"] = summary["fallback_rate"]
+    return out
+
+
+def detail(summary: dict[str, Any]) -> dict[str, Any]:
+    """Every protocol's NE/OSR/SR/SPL/nDTW/SDTW with CIs, usage and fallbacks (a plain report)."""
     out: dict[str, Any] = {p: {k: _trio(a.get(k)) for k in HEADLINE_KEYS} for p, a in summary["protocols"].items()}
     first = summary["protocols"][PROTOCOLS[0]]
     out["ne_infinite"] = first.get("ne_infinite", 0)
@@ -182,7 +202,7 @@ def _log_mlflow(nav: dict[str, Any], metrics: dict[str, Any], label: str) -> Non
                     mlflow.log_metric(f"{p}/{k}", float(v["mean"]))
         for k, v in metrics["usage"].items():
             mlflow.log_metric(f"usage/{k}", float(v))
-        for p in (METRICS_PATH, TABLE_PATH, OUT_DIR / "episodes.jsonl", OUT_DIR / "steps.jsonl"):
+        for p in (METRICS_PATH, DETAIL_PATH, TABLE_PATH, OUT_DIR / "episodes.jsonl", OUT_DIR / "steps.jsonl"):
             if p.is_file():
                 mlflow.log_artifact(str(p))
         if FIGURES_DIR.is_dir():
@@ -244,20 +264,23 @@ def main() -> None:
         pass
     summary = summarise(records, derived_seed(seed, "nav_eval", "bootstrap"), cfg.n_boot)
     label = run_label(policy.name, source_cfg.waypoint_source, switches)
-    metrics = {
+    header = {
         "policy": policy.name, "label": label, "mllm": cfg.policy == "openai",
         "model": cfg.model if cfg.policy == "openai" else None,
         "reasoning_effort": cfg.reasoning_effort if cfg.policy == "openai" else None,
-        "waypoint_source": source_cfg.waypoint_source, "switches": dataclasses.asdict(switches),
-        "episodes_file": str(ep_path), "episodes": len(records), "episodes_in_file": counts["in_file"],
-        "episodes_without_scene": counts["no_scene"], "scenes": summary["scenes"], "decisions": summary["decisions"],
-        "embodiment": body.name, "max_steps": env_cfg.max_steps, "max_decisions": nav_cfg.max_decisions,
+        "waypoint_source": source_cfg.waypoint_source, "episodes_file": str(ep_path), "episodes": len(records),
+        "embodiment": body.name,
         "protocols": {"official": "success = STOP called and geodesic < 3 m; OSR over every low-level position",
                       "waypoint": "success = final geodesic <= 3 m, no STOP needed"},
         "ci": f"95 % percentile bootstrap over scenes ({cfg.n_boot} resamples)",
-        **headline(summary),
     }
+    metrics = {**header, **headline(summary)}
     write_json(METRICS_PATH, metrics)
+    full = {
+        **header, "switches": dataclasses.asdict(switches), "episodes_in_file": counts["in_file"],
+        "episodes_without_scene": counts["no_scene"], "scenes": summary["scenes"], "decisions": summary["decisions"],
+        "max_steps": env_cfg.max_steps, "max_decisions": nav_cfg.max_decisions, **detail(summary)}
+    write_json(DETAIL_PATH, full)
     rows = {**reference_rows(), label: summary["protocols"]}
     title = (f"Navigation on {ep_path.name} ({len(records)} episodes, {summary['scenes']} scenes, "
              f"{body.name} embodiment)")
@@ -269,7 +292,7 @@ def main() -> None:
     with atomic_path(FIGURES_DIR) as tmp:
         tmp.mkdir(parents=True)
         n_fig = _figures(records, by_id, scenes, tmp, cfg.figures, env_cfg.success_distance) if cfg.figures else 0
-    _log_mlflow(nav, metrics, label)
+    _log_mlflow(nav, full, label)
     o, w = summary["protocols"]["official"], summary["protocols"]["waypoint"]
     print_summary("nav_eval", {
         "policy": label, "episodes": len(records),

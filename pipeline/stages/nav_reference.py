@@ -42,6 +42,7 @@ from pipeline.stages.common import derived_seed, global_seed, print_summary, pro
 EPISODES_DIR = Path("data/episodes")
 REPORT_PATH = Path("reports/nav_reference.json")
 DETAIL_PATH = Path("reports/nav_reference_episodes.json")
+METRICS_PATH = Path("reports/nav_reference_metrics.json")  # the DVC metrics: a few means per agent
 FIGURES_DIR = Path("reports/figures/nav_reference")
 AGENTS = {
     "oracle": OracleAgent,
@@ -116,6 +117,13 @@ def headline(agg: dict[str, dict[str, Any]]) -> dict[str, Any]:
     out.update({k: trio(first[k]) for k in SHARED_KEYS})
     out["ne_infinite"] = first["ne_infinite"]
     return out
+
+
+def metrics_headline(agg: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The DVC-metric numbers of one agent (kept small: tests/test_metrics_budget.py): official
+    protocol SR, SPL, nDTW and NE means; the CIs and the waypoint protocol are in the reports."""
+    o = agg[PROTOCOLS[0]]
+    return {k: (o[k]["mean"] if o.get(k) else None) for k in ("success", "spl", "ndtw", "ne")}
 
 
 def _figure(nav_topdown: Any, ep: Episode, agent: str, result: Any, m: dict[str, Any], cfg: NavEnvConfig, folder: Path) -> None:
@@ -221,6 +229,7 @@ def main() -> None:
                f"({stage.n_boot} resamples)"),
     }
     write_json(REPORT_PATH, {**header, "agents": {a: headline(aggs[a]) for a in aggs}})
+    write_json(METRICS_PATH, {a: metrics_headline(aggs[a]) for a in aggs})
     write_json(DETAIL_PATH, {**header, "aggregate": aggs, "episodes_detail": records})
     rows: dict[str, Any] = {"episodes": len(episodes), "scenes": len(scenes)}
     for a in aggs:
