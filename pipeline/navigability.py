@@ -74,6 +74,7 @@ FORMAT_VERSION = 1
 DIRS = np.array([[0, 1], [1, 0], [0, -1], [-1, 0], [1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=np.int64)
 _DIR_LUT = np.full((3, 3), -1, dtype=np.int64)
 _DIR_LUT[DIRS[:, 0] + 1, DIRS[:, 1] + 1] = np.arange(8)
+_DIR_LUT_PY = _DIR_LUT.tolist()  # the same table as nested lists, for the scalar walk
 # Ray-cast heights, normal components and distances are rounded to this grid (m, or unit for
 # normals) before any comparison, so that last-bit differences between machines / Embree code
 # paths cannot move a decision; hits of one ray within one quantum are one surface.
@@ -420,6 +421,9 @@ class NavigabilityModel:
     """Walkable surfaces of one scene; see the module docstring for the model."""
 
     config: NavConfig
+    # Single-line walks (the agent's steps, one segment) take the scalar path (identical
+    # results); False forces the vectorised one everywhere (benchmarks, parity tests).
+    scalar_walk: bool = True
 
     def __init__(
         self,
@@ -667,6 +671,76 @@ class NavigabilityModel:
             t_z = np.where(move & ~along_x, t_z + dt_z, t_z)
         return fail, r, c, lay
 
+    def _walk_one(
+        self, x: float, z: float, layer: int, dx: float, dz: float, length: float
+    ) -> tuple[float, int, int, int]:
+        """Scalar :meth:`_walk` of one line (the agent's steps: numpy's per-call overhead
+        dominates a batch of one). Start ``(x, z)`` m, start ``layer`` (-1: fails at 0), unit
+        direction ``(dx, dz)``, ``length`` m. Returns ``(fail, row, col, layer)`` exactly as
+        ``_walk`` does for K = 1: the same float64 arithmetic in the same order, the same
+        ``QUANTUM`` rounding (``round`` and ``np.rint`` both round half to even) and tie rule
+        (a corner crossing, equal quanta, steps along x first).
+        """
+        _, h, w = self.heights.shape
+        layers = self.heights.shape[0]
+        x0, z0 = self.origin
+        cell = self.cell
+        nav = memoryview(self.navigable.reshape(-1))  # flat (layer, row, col), no copy
+        vc, vr = (x - x0) / cell, (z - z0) / cell
+        r = c = 0
+        inside = False
+        if math.isfinite(vc) and math.isfinite(vr):
+            c, r = math.floor(vc), math.floor(vr)
+            inside = 0 <= c < w and 0 <= r < h
+            if not inside:
+                r = c = 0
+        lay = max(int(layer), 0)
+        if not (inside and layer >= 0 and nav[(lay * h + r) * w + c]):
+            return 0.0, r, c, lay
+        nbr = memoryview(self.nbr.reshape(-1))  # flat (dir, layer, row, col), int8
+        step_c = (dx > 0) - (dx < 0)
+        step_r = (dz > 0) - (dz < 0)
+        inf = math.inf
+        t_x = (x0 + (c + (step_c > 0)) * cell - x) / dx if step_c else inf
+        t_z = (z0 + (r + (step_r > 0)) * cell - z) / dz if step_r else inf
+        dt_x = cell / abs(dx) if step_c else inf
+        dt_z = cell / abs(dz) if step_r else inf
+        q_x = round(min(t_x, 1e9) * QUANTA_PER_M)
+        q_z = round(min(t_z, 1e9) * QUANTA_PER_M)
+        length_q = round(min(length, 1e9) * QUANTA_PER_M)
+        plane = h * w
+        while True:
+            along_x = q_x <= q_z
+            if along_x:
+                t_enter, q_enter, dr, dc = t_x, q_x, 0, step_c
+            else:
+                t_enter, q_enter, dr, dc = t_z, q_z, step_r, 0
+            if q_enter >= length_q:
+                return inf, r, c, lay
+            d = max(_DIR_LUT_PY[dr + 1][dc + 1], 0)
+            r2, c2 = r + dr, c + dc
+            nl = nbr[((d * layers + lay) * h + r) * w + c]
+            if not (0 <= r2 < h and 0 <= c2 < w and nl >= 0 and nav[nl * plane + r2 * w + c2]):
+                return t_enter, r, c, lay
+            r, c, lay = r2, c2, nl
+            if along_x:
+                t_x += dt_x
+                q_x = round(min(t_x, 1e9) * QUANTA_PER_M)
+            else:
+                t_z += dt_z
+                q_z = round(min(t_z, 1e9) * QUANTA_PER_M)
+
+    def _walk_lines(
+        self, start_xz: np.ndarray, layer: np.ndarray, direction: np.ndarray, length: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_walk`, through :meth:`_walk_one` for a single line (same results)."""
+        if len(start_xz) != 1 or not self.scalar_walk:
+            return self._walk(start_xz, layer, direction, length)
+        fail, r, c, lay = self._walk_one(
+            float(start_xz[0, 0]), float(start_xz[0, 1]), int(layer[0]), float(direction[0, 0]),
+            float(direction[0, 1]), float(length[0]))
+        return np.array([fail]), np.array([r]), np.array([c]), np.array([lay])
+
     def segments_traversable(self, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
         """(K, 3), (K, 3) -> (K,) bool: the agent can walk the straight ground-plane segment,
         staying on navigable surfaces and never climbing more than ``max_climb`` between
@@ -683,7 +757,7 @@ class NavigabilityModel:
         delta = e[:, [0, 2]] - s[:, [0, 2]]
         length = np.hypot(delta[:, 0], delta[:, 1])
         direction = delta / np.where(length > 0, length, 1.0)[:, None]
-        fail, r, c, lay = self._walk(s[:, [0, 2]], layer, direction, length)
+        fail, r, c, lay = self._walk_lines(s[:, [0, 2]], layer, direction, length)
         end_h = self.heights[lay, r, c]
         return np.isinf(fail) & (np.abs(e[:, 1] - end_h) <= 0.5)
 
@@ -724,36 +798,41 @@ class NavigabilityModel:
         r, c, layer = self._locate(p[None], 0.5)
         if layer[0] < 0 or not self.navigable[layer[0], r[0], c[0]]:
             return p.copy(), True
-        direction = np.array([[-math.sin(heading), math.cos(heading)]])
-        new_xz, lay, rr, cc, moved = self._move(p[None, [0, 2]], layer, direction, float(distance))
+        dx, dz = -math.sin(heading), math.cos(heading)
+        x, z, lay, rr, cc, moved = self._move(float(p[0]), float(p[2]), int(layer[0]), dx, dz, float(distance))
         if moved >= distance - 1e-9:
-            return self._foot(new_xz, lay, rr, cc), False
+            return self._foot(x, z, lay, rr, cc), False
         if allow_sliding and distance > moved:
-            rest = direction[0] * (distance - moved)
-            best = (new_xz, lay, rr, cc)
+            rest = (dx * (distance - moved), dz * (distance - moved))
+            best = (x, z, lay, rr, cc)
             best_len = 0.0
             for axis in (0, 1):
                 if abs(rest[axis]) < 1e-9:
                     continue
-                d = np.zeros((1, 2))
-                d[0, axis] = math.copysign(1.0, rest[axis])
-                cand = self._move(new_xz, lay, d, abs(rest[axis]))
-                if cand[4] > best_len:
-                    best, best_len = cand[:4], cand[4]
+                unit = math.copysign(1.0, rest[axis])
+                ux, uz = (unit, 0.0) if axis == 0 else (0.0, unit)
+                cand = self._move(x, z, lay, ux, uz, abs(rest[axis]))
+                if cand[5] > best_len:
+                    best, best_len = cand[:5], cand[5]
             return self._foot(*best), True
-        return self._foot(new_xz, lay, rr, cc), True
+        return self._foot(x, z, lay, rr, cc), True
 
     def _move(
-        self, xz: np.ndarray, layer: np.ndarray, direction: np.ndarray, distance: float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
-        """One straight move of a single agent: (end (1, 2), layer, row, col, distance moved)."""
-        fail, r, c, lay = self._walk(xz, layer, direction, np.array([distance]))
-        moved = distance if np.isinf(fail[0]) else max(float(fail[0]) - 1e-4, 0.0)
-        return xz + direction * moved, lay, r, c, moved
+        self, x: float, z: float, layer: int, dx: float, dz: float, distance: float
+    ) -> tuple[float, float, int, int, int, float]:
+        """One straight move of a single agent from ground point ``(x, z)`` along the unit
+        ``(dx, dz)``: (end x, end z, layer, row, col, distance moved), metres."""
+        if self.scalar_walk:
+            fail, r, c, lay = self._walk_one(x, z, layer, dx, dz, distance)
+        else:
+            fa, ra, ca, la = self._walk(np.array([[x, z]]), np.array([layer]), np.array([[dx, dz]]), np.array([distance]))
+            fail, r, c, lay = float(fa[0]), int(ra[0]), int(ca[0]), int(la[0])
+        moved = distance if math.isinf(fail) else max(fail - 1e-4, 0.0)
+        return x + dx * moved, z + dz * moved, lay, r, c, moved
 
-    def _foot(self, xz: np.ndarray, layer: np.ndarray, r: np.ndarray, c: np.ndarray) -> np.ndarray:
-        """(3,) foot position at ground point ``xz`` (1, 2) on surface (layer, r, c)."""
-        return np.array([xz[0, 0], float(self.heights[layer[0], r[0], c[0]]), xz[0, 1]])
+    def _foot(self, x: float, z: float, layer: int, r: int, c: int) -> np.ndarray:
+        """(3,) foot position at ground point ``(x, z)`` on surface (layer, r, c)."""
+        return np.array([x, float(self.heights[layer, r, c]), z])
 
     # ------------------------------------------------------------------ geodesics
 
