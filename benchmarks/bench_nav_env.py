@@ -9,7 +9,10 @@ Measures (one run on a shared machine: compare numbers of one run only):
   clock and per CPU second of this process (the machine is shared, so the CPU-time rate is the
   one-core estimate): a seeded mix of 60 % move_forward / 40 % turns (a random walk: about
   half its forward steps collide and slide, the dearest case), and forward-only restarting
-  from a room seed point at a random heading after each collision (mostly free steps);
+  from a room seed point at a random heading after each collision (mostly free steps); each
+  twice in the same run with the same seeded actions: the scalar single-line walk (default)
+  and the vectorised walk forced (``nav.scalar_walk = False``, the code path before the scalar
+  one), with a digest of every position / collision flag to show both give the same motion;
 * panorama observations/s (Open3D ``nthreads`` = 1 and = all cores; wall clock and per CPU
   second summed over threads): depth only, depth + oracle semantics, depth + RGB + oracle
   semantics, at 256x256 depth / 224x224 RGB x 12 views;
@@ -23,6 +26,7 @@ Usage: ``python -m benchmarks.bench_nav_env [--seed 0] [--episodes 6] [--out rep
 from __future__ import annotations
 
 import argparse
+import hashlib
 import os
 import platform
 import time
@@ -58,16 +62,19 @@ def _steps_per_second(env: NavEnv, starts: np.ndarray, n: int, rng: np.random.Ge
     env.reset(starts[0], 0.0)
     done = 0
     collided = 0
+    seen = []
     t0, c0 = time.perf_counter(), time.process_time()
     for a in actions:
         if env.done or (forward_only and env.collided and env.collided[-1]):
             env.reset(starts[done % len(starts)], float(rng.uniform(0, 2 * np.pi)))  # fresh line
         r = env.step(str(a))
+        seen.append((r.position, r.collided))
         collided += r.collided
         done += 1
     dt, dc = time.perf_counter() - t0, time.process_time() - c0
+    digest = hashlib.sha256(b"".join(p.tobytes() + bytes([c]) for p, c in seen)).hexdigest()
     return {"steps": n, "seconds": dt, "steps_per_s": n / dt, "cpu_seconds": dc, "steps_per_cpu_s": n / dc,
-            "collided_share": collided / n}
+            "collided_share": collided / n, "motion_sha256": digest}
 
 
 def _observations(scene: NavScene, body, start: np.ndarray, nthreads: int, reps: int) -> dict:
@@ -115,8 +122,17 @@ def main() -> None:
     rng = np.random.default_rng(2026)
 
     env = NavEnv(scene, body)
-    mixed = _steps_per_second(env, pts, args.steps, rng, forward_only=False)
-    forward = _steps_per_second(env, pts, args.steps, rng, forward_only=True)
+    walks = {}
+    for name, scalar in (("vector_walk", False), ("scalar_walk", True)):  # same seeded actions
+        nav.scalar_walk = scalar
+        walks[name] = {
+            "mixed_60pct_forward": _steps_per_second(env, pts, args.steps, np.random.default_rng(2026), False),
+            "forward_only": _steps_per_second(env, pts, args.steps, np.random.default_rng(2027), True),
+        }
+    nav.scalar_walk = True
+    mixed, forward = walks["scalar_walk"]["mixed_60pct_forward"], walks["scalar_walk"]["forward_only"]
+    before = walks["vector_walk"]
+    same_motion = all(before[k]["motion_sha256"] == walks["scalar_walk"][k]["motion_sha256"] for k in before)
 
     obs = {f"nthreads_{n}": _observations(scene, body, pts[0], n, args.obs_reps) for n in (1, 0)}
 
@@ -158,7 +174,12 @@ def main() -> None:
                     "note": "shared machine (other jobs running): wall-clock rates are lower bounds; one run"},
         "setup_seconds": {"navigability_build": t_nav, "nav_scene_instances": t_scene,
                           "geodesic_graph_32": t_graph, "geodesic_field_one_goal": t_field},
-        "steps_no_render": {"mixed_60pct_forward": mixed, "forward_only": forward, "goal_steps_per_s": 1000},
+        "steps_no_render": {
+            "mixed_60pct_forward": mixed, "forward_only": forward, "goal_steps_per_s": 1000,
+            "vector_walk_before": before, "same_motion_as_vector_walk": same_motion,
+            "speedup_per_cpu_s": {k: walks["scalar_walk"][k]["steps_per_cpu_s"] / before[k]["steps_per_cpu_s"]
+                                  for k in before},
+        },
         "observations": obs,
         "oracle": {"episodes": episodes, "mean_seconds": float(secs.mean()), "max_seconds": float(secs.max()),
                    "success_rate": float(np.mean([e["success"] for e in episodes])),
@@ -169,6 +190,8 @@ def main() -> None:
     write_json(args.out, report)
     print(f"steps/s mixed {mixed['steps_per_s']:.0f} (per CPU s {mixed['steps_per_cpu_s']:.0f}), "
           f"forward {forward['steps_per_s']:.0f} (per CPU s {forward['steps_per_cpu_s']:.0f}); "
+          f"vector walk per CPU s: mixed {before['mixed_60pct_forward']['steps_per_cpu_s']:.0f}, "
+          f"forward {before['forward_only']['steps_per_cpu_s']:.0f}; same motion {same_motion}; "
           f"obs/s (1 thread) depth {obs['nthreads_1']['depth']['per_s']:.2f}, "
           f"+sem {obs['nthreads_1']['depth_semantics']['per_s']:.2f}, "
           f"+rgb {obs['nthreads_1']['depth_rgb_semantics']['per_s']:.2f}; "
