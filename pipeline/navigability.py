@@ -51,7 +51,9 @@ Implementation notes
     * Motion (segments, collision distance, steps) is an exact grid traversal of the
       straight line (Amanatides-Woo), moving between 4-neighbour cells only, following the
       connected layer; a line fails where it first enters a non-navigable cell (the
-      returned distance is that cell's entry point along the line).
+      returned distance is that cell's entry point along the line). Batches run vectorised
+      (``_walk``); a single line (each agent step) runs a scalar copy of the same arithmetic
+      (``_walk_one``, bit-identical results, ~6x faster per step).
     * Geodesics: Dijkstra over navigable surfaces, 8-connected (diagonal moves only when both
       orthogonal cells are navigable and connected: no corner cutting), edge length
       ``sqrt(horizontal^2 + dh^2)``, so lengths carry the octile overestimate (<= ~8 %).
