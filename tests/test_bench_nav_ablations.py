@@ -105,6 +105,56 @@ def test_work_folder_keeps_its_log_only_while_the_params_stay_the_same(tmp_path)
     assert not log.exists()
 
 
+def _toy_metrics(success: float) -> dict:
+    m = {"success": success, "oracle_success": 1.0, "spl": 0.8 * success, "ne": 4.0 - 2.0 * success, "ndtw": 0.6,
+         "sdtw": 0.5 * success, "oracle_ne": 0.5, "start_distance": 5.0, "path_length": 6.0, "steps": 40.0,
+         "stop_called": 1.0, "collisions": 0.0, "collision_rate": 0.0}
+    return {p: dict(m, protocol=p) for p in ("official", "waypoint")}
+
+
+def test_failed_variant_is_reported_and_the_others_still_paired(tmp_path, monkeypatch):
+    """Report assembly without the stage: a fake ``run_variant`` writes what nav_eval writes
+    (8 episodes over 4 scenes; ``no_visit_info`` loses 4 successes), ``depth`` fails."""
+    import benchmarks.bench_nav_ablations as bench
+
+    root = tmp_path / "src"
+    root.mkdir()
+    p = yaml.safe_load((REPO / "params.yaml").read_text())
+    p["nav"]["n_boot"] = 300
+    (root / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
+
+    def fake_run(name, folder, code, mlflow_uri, threads, timeout_s=None):
+        assert (code / "pipeline/nav/evaluation.py").is_file()  # the library snapshot
+        error = "InputError: models/depth/best.ckpt" if name == "depth" else ""
+        (folder / "stage.log").write_text(f"{name} log\n{error}")
+        if name == "depth":
+            return {"returncode": 1, "wall_s": 3.0, "log": str(folder / "stage.log")}
+        recs = [{"fingerprint": "f", "episode_id": str(i), "scene_id": f"s{i % 4}", "policy": "toy",
+                 "metrics": _toy_metrics(float(i < (6 if name == "full" else 2))), "usage": {}, "fallbacks": {},
+                 "decisions": 3, "wall_s": 2.0} for i in range(8)]
+        (folder / "data/nav_eval").mkdir(parents=True, exist_ok=True)
+        (folder / "data/nav_eval/episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+        (folder / "reports/nav_metrics_detail.json").write_text(json.dumps(
+            {"episodes": 8, "policy": "toy", "label": f"toy, predictor waypoints ({name})",
+             "waypoint_source": "predictor", "switches": {"visit_info": name != "no_visit_info"}}))
+        return {"returncode": 0, "wall_s": 20.0, "log": str(folder / "stage.log")}
+
+    monkeypatch.setattr(bench, "run_variant", fake_run)
+    out = tmp_path / "nav_ablations.json"
+    assert main(["--variants", "no_visit_info", "depth", "--root", str(root), "--work", str(tmp_path / "w"),
+                 "--out", str(out)]) == 1
+    rep = json.loads(out.read_text())
+    assert rep["variants"]["depth"]["status"] == "failed" and "best.ckpt" in rep["variants"]["depth"]["error_tail"]
+    assert set(rep["paired"]) == {"no_visit_info"}
+    sr = rep["paired"]["no_visit_info"]["official"]["success"]
+    assert math.isclose(sr["mean"], 0.5) and sr["verdict"] == "helps" and sr["better"] == 4
+    full = rep["variants"]["full"]
+    assert math.isclose(full["official"]["success"]["mean"], 0.75) and full["scenes"] == 4
+    assert full["s_per_episode"] == 2.0 and full["episode_wall_s"] == 16.0
+    md = out.with_suffix(".md").read_text()
+    assert "| w/o VisitInfo | 25.0 [" in md and "+50.0 [" in md and "depth predictor" not in md
+
+
 # ----------------------------------------------------------------------------- the whole benchmark
 
 @pytest.fixture
