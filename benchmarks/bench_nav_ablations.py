@@ -31,9 +31,8 @@ SPL and nDTW with a verdict on ``full``'s setting: ``helps`` (CI above 0), ``hur
 of ``reports/nav_reference.json``.
 
 Usage: ``python -m benchmarks.bench_nav_ablations [--variants full no_visit_info ...]
-[--max-episodes N] [--jobs 2] [--set nav.max_decisions=10] [--fresh]``. Expect roughly the
-``nav_eval`` stage's time per variant (about 20 s per episode with the grounded policy on the
-shared 2-core machine), divided by ``--jobs``.
+[--max-episodes N] [--jobs 2] [--set nav.max_decisions=10] [--fresh]``. Expect the ``nav_eval``
+stage's time per variant (plus ~30 s of start-up each) times the variants, divided by ``--jobs``.
 """
 
 from __future__ import annotations
