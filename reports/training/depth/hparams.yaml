@@ -5,7 +5,7 @@ config:
   lr: 0.0001
   weight_decay: 0.01
   epochs: 30
-  seed: 1047890039
+  seed: 412813900
   accelerator: cpu
   devices: 1
   strategy: auto
@@ -49,9 +49,11 @@ config:
     max_depth: 10.0
     depth_size: 64
     panorama_root: .
+    cache_depth: true
   decode:
     k: 5
     nms_rows: 5
     nms_cols: 7
     min_prob: 0.0
     include_first: true
+    tie_tol: 0.0001
