@@ -316,6 +316,7 @@ stages:
       - pipeline/graph.py
       - pipeline/navigability.py
       - pipeline/viz/episodes.py
+      - pipeline/viz/trajectory.py
       - pipeline/viz/topdown.py
       - pipeline/scenes
       - pipeline/conventions.py

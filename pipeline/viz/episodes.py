@@ -9,6 +9,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from pipeline.viz.topdown import draw_navigability, new_figure, plt, save_figure, setup_axes
+from pipeline.viz.trajectory import draw_episode
 
 
 def plot_histograms(
@@ -39,18 +40,8 @@ def plot_example(nav: Any, episode: Any, path: str | os.PathLike[str]) -> None:
     fig, (ax,) = new_figure(td, None, width_in=7.0)
     draw_navigability(ax, td)
     setup_axes(ax, extent, title)
-    gt = np.asarray(episode.gt_locations)
-    ax.plot(gt[:, 0], gt[:, 2], ".", color="#ff7f0e", markersize=2.5, label="gt locations (0.25 m)", zorder=3)
-    ref = np.asarray(episode.reference_path)
-    ax.plot(ref[:, 0], ref[:, 2], "-o", color="#d62728", markersize=4, linewidth=1.2, label="reference path", zorder=4)
-    s = episode.start_position
-    d = np.array([-np.sin(episode.start_heading), np.cos(episode.start_heading)])
-    ax.annotate("", xy=(s[0] + 0.8 * d[0], s[2] + 0.8 * d[1]), xytext=(s[0], s[2]),
-                arrowprops=dict(arrowstyle="->", color="#2ca02c", lw=2), zorder=5)
-    ax.plot([s[0]], [s[2]], "o", color="#2ca02c", markersize=7, label="start + heading", zorder=5)
-    g = episode.goal_position
     radius = float(episode.extra.get("goal_radius", 3.0))
-    ax.add_patch(plt.Circle((g[0], g[2]), radius, fill=False, color="#9467bd", linestyle="--", zorder=5))
-    ax.plot([g[0]], [g[2]], "*", color="#9467bd", markersize=12, label=f"goal ({radius:g} m radius)", zorder=6)
+    draw_episode(ax, np.zeros((0, 3)), episode.start_position, episode.start_heading, episode.goal_position,
+                 reference=episode.gt_locations, reference_nodes=episode.reference_path, success_distance=radius)
     ax.legend(fontsize=7, loc="lower right")
     save_figure(fig, path)
