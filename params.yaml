@@ -123,7 +123,7 @@ train:
     monitor_mode: max
     experiment: waypoint_predictor
     csv_dir: reports/training
-    obstacle: {d_model: 64, heads: 4, ff: 128, dropout: 0.1, layers: 2, rows_per_token: 1, conv_kernel: 5}
+    obstacle: {d_model: 64, heads: 4, ff: 128, dropout: 0.1, attention_dropout: 0.0, layers: 2, rows_per_token: 1, conv_kernel: 5}   # no dropout on attention weights: 35 % of a CPU step (bench_training_speed)
     depth: {depth_size: 64, d_model: 64, heads: 4, ff: 128, dropout: 0.3, layers: 2, neighbor: 1, heatmap_offset: 5}
     data: {batch_size: 32, num_workers: 0, rotate: false, depth_size: 64}
     decode: {k: 5, nms_rows: 5, nms_cols: 7, include_first: true}

@@ -294,3 +294,20 @@ def test_truncated_checkpoint(tables: tuple[Path, Path], tmp_path: Path) -> None
     cut.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
     with pytest.raises(InputError, match="corrupt"):
         load_predictor(cut)
+
+
+def test_attention_dropout_is_separate_from_residual_dropout() -> None:
+    """``attention_dropout`` drops attention weights only; ``None`` keeps torch's default (= dropout)."""
+    x = torch.rand(2, 120, 12)
+    torch.manual_seed(0)
+    noisy = ObstaclePredictor(ObstaclePredictorConfig(d_model=16, heads=2, ff=32, dropout=0.0, attention_dropout=0.9)).train()
+    assert not torch.allclose(noisy(x), noisy(x))
+    torch.manual_seed(0)
+    quiet = ObstaclePredictor(ObstaclePredictorConfig(d_model=16, heads=2, ff=32, dropout=0.0, attention_dropout=0.0)).train()
+    assert torch.equal(quiet(x), quiet(x))
+    default = ObstaclePredictor(ObstaclePredictorConfig(d_model=16, heads=2, ff=32, dropout=0.3))
+    assert all(layer.self_attn.dropout == 0.3 for layer in default.encoder.layers)
+    off = ObstaclePredictor(ObstaclePredictorConfig(d_model=16, heads=2, ff=32, dropout=0.3, attention_dropout=0.0))
+    assert all(layer.self_attn.dropout == 0.0 and layer.dropout1.p == 0.3 for layer in off.encoder.layers)
+    with pytest.raises(ValueError, match="attention_dropout"):
+        ObstaclePredictorConfig(attention_dropout=1.5).validate()

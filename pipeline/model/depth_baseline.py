@@ -72,7 +72,11 @@ class DepthBaseline(nn.Module):
         super().__init__()
         config.validate()
         self.config = config
-        self.encoder_cnn = depth_encoder(config.channels, config.depth_size, config.d_model)
+        # channels_last weights: oneDNN's faster CPU convolutions (~25 % of a training step,
+        # benchmarks/bench_training_speed.py); checkpoints load into it unchanged.
+        self.encoder_cnn = depth_encoder(config.channels, config.depth_size, config.d_model).to(
+            memory_format=torch.channels_last
+        )
         self.encoder = transformer_encoder(config.d_model, config.heads, config.ff, config.dropout, config.layers)
         self.norm = nn.LayerNorm(config.d_model)
         self.head = nn.Sequential(

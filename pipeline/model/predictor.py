@@ -40,6 +40,7 @@ class ObstaclePredictorConfig:
     rows_per_token: int = 1
     conv_kernel: int = 5
     attention_band: int | None = None
+    attention_dropout: float | None = None  # dropout on the attention weights; None = ``dropout`` (torch's default)
 
     def validate(self) -> None:
         if NUM_ANGLES % self.rows_per_token:
@@ -52,6 +53,8 @@ class ObstaclePredictorConfig:
             raise ValueError(f"attention_band must be >= 0 or null, got {self.attention_band}")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
+        if self.attention_dropout is not None and not 0.0 <= self.attention_dropout < 1.0:
+            raise ValueError(f"attention_dropout must be null or in [0, 1), got {self.attention_dropout}")
         if self.layers < 1:
             raise ValueError(f"layers must be >= 1, got {self.layers}")
 
@@ -75,11 +78,21 @@ def circular_band_mask(num_tokens: int, band: int | None) -> torch.Tensor | None
     return circ > band
 
 
-def transformer_encoder(d_model: int, heads: int, ff: int, dropout: float, layers: int) -> nn.TransformerEncoder:
-    """A stack of pre-norm, batch-first ``TransformerEncoderLayer`` s with GELU."""
+def transformer_encoder(
+    d_model: int, heads: int, ff: int, dropout: float, layers: int, attention_dropout: float | None = None
+) -> nn.TransformerEncoder:
+    """A stack of pre-norm, batch-first ``TransformerEncoderLayer`` s with GELU.
+
+    ``dropout`` applies to the residual and feed-forward paths; ``attention_dropout`` to the
+    attention weights (``None`` = ``dropout``, torch's default). Dropout on the (B, heads, 120, 120)
+    attention weights dominates a CPU training step (the CPU Bernoulli sampler is slow:
+    ``benchmarks/bench_training_speed.py``), so the obstacle model's params set it to 0.
+    """
     layer = nn.TransformerEncoderLayer(
         d_model, heads, dim_feedforward=ff, dropout=dropout, activation="gelu", batch_first=True, norm_first=True
     )
+    if attention_dropout is not None:
+        layer.self_attn.dropout = float(attention_dropout)
     return nn.TransformerEncoder(layer, num_layers=layers, enable_nested_tensor=False)
 
 
@@ -95,7 +108,9 @@ class ObstaclePredictor(nn.Module):
         self.context = nn.Conv1d(
             config.d_model, config.d_model, config.conv_kernel, padding=config.conv_kernel // 2, padding_mode="circular"
         )
-        self.encoder = transformer_encoder(config.d_model, config.heads, config.ff, config.dropout, config.layers)
+        self.encoder = transformer_encoder(
+            config.d_model, config.heads, config.ff, config.dropout, config.layers, config.attention_dropout
+        )
         self.norm = nn.LayerNorm(config.d_model)
         self.head = nn.Sequential(
             nn.Linear(config.d_model, config.d_model), nn.ReLU(), nn.Linear(config.d_model, token_dim)
