@@ -94,6 +94,8 @@ obstacle_maps:
   height_min: 0.25           # fixed-height baseline band above the foot (Sim-2-Sim)
   height_max: 1.5
   pixel_stride: 1
+  far_context: false         # also store per-row far-context bins 3.25/4.5/6/8/10 m (pipeline/far_context.py) in the maps
+                             #   and the waypoint table (column far_context): input of a variant with data.context: far
 
 waypoints:
   figure_nodes: 4
@@ -123,9 +125,9 @@ train:
     monitor_mode: max
     experiment: waypoint_predictor
     csv_dir: reports/training
-    obstacle: {d_model: 64, heads: 4, ff: 128, dropout: 0.1, attention_dropout: 0.0, layers: 2, rows_per_token: 1, conv_kernel: 5}   # no dropout on attention weights: 35 % of a CPU step (bench_training_speed)
+    obstacle: {d_model: 64, heads: 4, ff: 128, dropout: 0.1, attention_dropout: 0.0, layers: 2, rows_per_token: 1, conv_kernel: 5}   # no dropout on attention weights: 35 % of a CPU step (benchmarks/bench_step_speed.py)
     depth: {depth_size: 64, d_model: 64, heads: 4, ff: 128, dropout: 0.3, layers: 2, neighbor: 1, heatmap_offset: 5}
-    data: {batch_size: 32, num_workers: 0, rotate: false, depth_size: 64}
+    data: {batch_size: 32, num_workers: 0, rotate: false, depth_size: 64}   # context: none | far (needs obstacle.context_channels: 4 and obstacle_maps.far_context)
     decode: {k: 5, nms_rows: 5, nms_cols: 7, include_first: true}
   variants:
     obstacle_gradient: {model: obstacle, data: {input: gradient, mask: input}}

@@ -2,7 +2,10 @@
 
 Input: the 120 x 12 polar obstacle map (float, 1 = obstacle; rows = 3 deg clockwise from the
 heading, columns = 0.25 m distance bins, see :mod:`pipeline.conventions`) as the *sole* input.
-Output: 120 x 12 waypoint logits.
+Output: 120 x 12 waypoint logits. Optional (not in the paper, ``context_channels > 0``): a
+second input, per-row context ``(B, 120, C)`` (the far-context bins beyond 3.25 m,
+:mod:`pipeline.far_context`), concatenated to each row's 12 values before the embedding, so a
+token is ``rows_per_token x (12 + C)`` values; ``context_channels = 0`` is the paper's model.
 
 Tokens: the 120 angle rows are grouped into ``120 / rows_per_token`` tokens; a token is the
 flattened ``rows_per_token x 12`` block, embedded by one shared ``Linear``. There is **no absolute
@@ -41,6 +44,7 @@ class ObstaclePredictorConfig:
     conv_kernel: int = 5
     attention_band: int | None = None
     attention_dropout: float | None = None  # dropout on the attention weights; None = ``dropout`` (torch's default)
+    context_channels: int = 0  # per-row extra input values (far context: 4); 0 = the paper's model
 
     def validate(self) -> None:
         if NUM_ANGLES % self.rows_per_token:
@@ -57,6 +61,8 @@ class ObstaclePredictorConfig:
             raise ValueError(f"attention_dropout must be null or in [0, 1), got {self.attention_dropout}")
         if self.layers < 1:
             raise ValueError(f"layers must be >= 1, got {self.layers}")
+        if self.context_channels < 0:
+            raise ValueError(f"context_channels must be >= 0, got {self.context_channels}")
 
     @property
     def num_tokens(self) -> int:
@@ -86,7 +92,7 @@ def transformer_encoder(
     ``dropout`` applies to the residual and feed-forward paths; ``attention_dropout`` to the
     attention weights (``None`` = ``dropout``, torch's default). Dropout on the (B, heads, 120, 120)
     attention weights dominates a CPU training step (the CPU Bernoulli sampler is slow:
-    ``benchmarks/bench_training_speed.py``), so the obstacle model's params set it to 0.
+    ``benchmarks/bench_step_speed.py``), so the obstacle model's params set it to 0.
     """
     layer = nn.TransformerEncoderLayer(
         d_model, heads, dim_feedforward=ff, dropout=dropout, activation="gelu", batch_first=True, norm_first=True
@@ -104,7 +110,7 @@ class ObstaclePredictor(nn.Module):
         config.validate()
         self.config = config
         token_dim = config.rows_per_token * NUM_DISTANCES
-        self.embed = nn.Linear(token_dim, config.d_model)
+        self.embed = nn.Linear(config.rows_per_token * (NUM_DISTANCES + config.context_channels), config.d_model)
         self.context = nn.Conv1d(
             config.d_model, config.d_model, config.conv_kernel, padding=config.conv_kernel // 2, padding_mode="circular"
         )
@@ -118,10 +124,20 @@ class ObstaclePredictor(nn.Module):
         mask = circular_band_mask(config.num_tokens, config.attention_band)
         self.register_buffer("attn_mask", mask, persistent=False)
 
-    def forward(self, obstacle: torch.Tensor) -> torch.Tensor:
-        """Logits for a batch of obstacle maps (any float dtype; 1 = obstacle)."""
+    def forward(self, obstacle: torch.Tensor, context: torch.Tensor | None = None) -> torch.Tensor:
+        """Logits for a batch of obstacle maps (any float dtype; 1 = obstacle) and, when
+        ``context_channels > 0``, their per-row context ``(B, 120, context_channels)``."""
         b = obstacle.shape[0]
-        tokens = obstacle.reshape(b, self.config.num_tokens, -1).to(self.embed.weight.dtype)
+        c = self.config.context_channels
+        if c:
+            if context is None or tuple(context.shape[1:]) != (NUM_ANGLES, c):
+                got = None if context is None else tuple(context.shape)
+                raise ValueError(f"this model needs context (B, {NUM_ANGLES}, {c}), got {got}")
+            rows = torch.cat([obstacle.reshape(b, NUM_ANGLES, NUM_DISTANCES).to(self.embed.weight.dtype),
+                              context.to(self.embed.weight.dtype)], dim=2)
+            tokens = rows.reshape(b, self.config.num_tokens, -1)
+        else:
+            tokens = obstacle.reshape(b, self.config.num_tokens, -1).to(self.embed.weight.dtype)
         x = self.embed(tokens)
         x = x + self.context(x.transpose(1, 2)).transpose(1, 2)
         x = self.encoder(x, mask=self.attn_mask, is_causal=False)
