@@ -88,6 +88,7 @@ stages:
       - pipeline/stages/obstacle_maps.py
       - pipeline/stages/common.py
       - pipeline/obstacle_map.py
+      - pipeline/far_context.py
       - pipeline/panorama_store.py
       - pipeline/conventions.py
       - pipeline/io.py
@@ -106,6 +107,7 @@ stages:
       - pipeline/stages/common.py
       - pipeline/stages/navigability.py
       - pipeline/stages/obstacle_maps.py
+      - pipeline/far_context.py
       - pipeline/stages/render.py
       - pipeline/heatmap.py
       - pipeline/waypoint_table.py
@@ -213,6 +215,7 @@ stages:
       - pipeline/stages/graphs.py
       - pipeline/stages/render.py
       - pipeline/stages/obstacle_maps.py
+      - pipeline/far_context.py
       - pipeline/stages/waypoints.py
       - pipeline/stages/train.py
       - pipeline/stages/common.py

@@ -23,6 +23,13 @@ Polar grid (the 120 x 12 waypoint heatmap / obstacle map)
       DC-VLN decodes waypoints). Binning counts a distance up to ``EDGE_TOLERANCE`` (1 micrometre)
       below an edge as on the edge, so a decoded point maps back to its own cell despite float
       rounding: ``world_to_cell(cell_to_world(r, c)) == (r, c)`` for every cell.
+
+Far context (optional extra predictor input, ``pipeline/far_context.py``)
+    Per angle row (the same 120 rows), ``FAR_CONTEXT_CHANNELS`` coarse distance bins beyond the
+    grid, edges :data:`FAR_CONTEXT_EDGES` = 3.25, 4.5, 6, 8, 10 m (bin j covers
+    ``[edge j, edge j+1)`` of horizontal distance). Each bin holds one float32 state:
+    ``FAR_OBSTACLE`` 1.0 (a point in the obstacle height band), ``FAR_FREE`` 0.0 (observed, no
+    obstacle point), ``FAR_UNOBSERVED`` 0.5 (no point at all: occluded or beyond the depth range).
 """
 
 from __future__ import annotations
@@ -42,6 +49,9 @@ NUM_VIEWS = 12
 VIEW_STEP = 2.0 * math.pi / NUM_VIEWS  # 30 degrees
 ROWS_PER_VIEW = NUM_ANGLES // NUM_VIEWS  # 10
 UP = np.array([0.0, 1.0, 0.0])
+FAR_CONTEXT_EDGES = (MAX_RANGE, 4.5, 6.0, 8.0, 10.0)  # metres: far-context bins beyond the grid
+FAR_CONTEXT_CHANNELS = len(FAR_CONTEXT_EDGES) - 1  # 4 values per angle row
+FAR_FREE, FAR_OBSTACLE, FAR_UNOBSERVED = 0.0, 1.0, 0.5  # far-context bin states
 
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:

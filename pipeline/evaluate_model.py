@@ -110,8 +110,12 @@ def checkpoint_logits(ckpt: str | Path, arrays: Mapping[str, Any], batch_size: i
     out = []
     with torch.no_grad():
         for start in range(0, len(dataset), batch_size):
-            xs = torch.stack([dataset[i]["input"] for i in range(start, min(start + batch_size, len(dataset)))])
-            out.append(model(xs).float().numpy())
+            items = [dataset[i] for i in range(start, min(start + batch_size, len(dataset)))]
+            xs = torch.stack([it["input"] for it in items])
+            if "context" in items[0]:  # a far-context model (data.context 'far'): the table's far_context
+                out.append(model(xs, torch.stack([it["context"] for it in items])).float().numpy())
+            else:
+                out.append(model(xs).float().numpy())
     logits = np.concatenate(out) if out else np.zeros((0, 120, 12), np.float32)
     return logits, config.data.input
 

@@ -1,7 +1,10 @@
 """Export the best predictor checkpoint to ``torch.export`` (.pt2) and ONNX, with parity checks.
 
 Both artifacts take ``obstacle_map`` float32 ``(B, 120, 12)`` (1 = obstacle, grid of
-:mod:`pipeline.conventions`) and return ``logits`` float32 ``(B, 120, 12)``; the batch dimension
+:mod:`pipeline.conventions`) and return ``logits`` float32 ``(B, 120, 12)``. A far-context model
+(``obstacle.context_channels > 0``, ``data.context: far``) is refused with an :class:`InputError`:
+the export, :class:`pipeline.predict.WaypointPredictor` and the navigator stay the paper's
+single-input model. The batch dimension
 is dynamic (``torch.export.Dim("batch")``, ONNX dim name ``batch``). Parity = max abs difference
 eager vs exported program and eager vs onnxruntime on random binary maps (and optionally real
 maps) at each ``ExportConfig.parity_batches`` size.
@@ -97,6 +100,10 @@ def load_checkpoint_module(
         raise InputError(f"checkpoint {p} could not be loaded: {type(exc).__name__}: {exc}") from exc
     if not isinstance(module, nn.Module):
         raise InputError(f"checkpoint {p}: loader returned {type(module).__name__}, expected an nn.Module")
+    if getattr(getattr(module, "config", None), "context_channels", 0):
+        raise InputError(f"checkpoint {p}: a far-context model (obstacle.context_channels > 0) cannot be exported: "
+                         "the exported predictor and the navigator's waypoint source take the obstacle map only; "
+                         "export a variant without data.context (export.variant)")
     return module.eval()
 
 

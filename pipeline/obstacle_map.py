@@ -90,6 +90,7 @@ class ObstacleConfig:
     height_min: float = 0.25  # fixed-height baseline band, above the foot
     height_max: float = 1.5
     pixel_stride: int = 1  # use every n-th pixel row/column of each depth view
+    far_context: bool = False  # obstacle_maps stage: also store far-context bins (pipeline/far_context.py)
 
     def validate(self) -> None:
         if self.gradient_threshold <= 0:

@@ -129,7 +129,11 @@ class WaypointPredictor:
         if suffix == ".onnx":
             self.backend = "onnx"
             self._session = _load_onnx(self.path)
-            self._input = self._session.get_inputs()[0].name
+            inputs = self._session.get_inputs()
+            if len(inputs) != 1:
+                raise InputError(f"model file {self.path}: {len(inputs)} inputs, expected one (obstacle_map): "
+                                 "far-context models are not exportable (pipeline.export)")
+            self._input = inputs[0].name
         else:
             self.backend = "pt2"
             self._module = _load_pt2(self.path)

@@ -18,7 +18,12 @@ target              fixed_size_list<float32>[1440]               GT heatmap afte
 target_positions    list<fixed_size_list<float32>[2]>            raw (x, z) of all neighbours in range
 panorama_path       string                                       repo-relative panorama file
 panorama_index      int32                                        index of the panorama in that file (>= 0)
+far_context         fixed_size_list<float32>[480]  (optional)    far-context bins (120, 4), states 0 / 0.5 / 1
 ==================  ===========================================  ==========================================
+
+``far_context`` (:mod:`pipeline.far_context`, bins in :mod:`pipeline.conventions`) is present only
+when the obstacle maps were built with ``obstacle_maps.far_context``; tables without it are still
+schema version 1 and read as before (no ``far_context`` key in :func:`load_waypoint_arrays`).
 
 The file holds **one row group per scene**, written scene by scene, and the schema version under
 the key-value metadata key ``owp.waypoint_table.version``. The writer is atomic and writes
@@ -38,7 +43,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from pipeline.conventions import NUM_ANGLES, NUM_DISTANCES
+from pipeline.conventions import FAR_CONTEXT_CHANNELS, NUM_ANGLES, NUM_DISTANCES
 from pipeline.io import InputError, atomic_path
 
 SCHEMA_VERSION = 1
@@ -47,6 +52,8 @@ GRID_SIZE = NUM_ANGLES * NUM_DISTANCES  # 1440
 MAP_COLUMNS = ("obstacle_gradient", "obstacle_height", "open_mask")
 MAX_TARGET = 10.0
 MAX_COORD = 1.0e6  # metres: sanity bound on positions
+FAR_CONTEXT = "far_context"  # optional column
+FAR_SIZE = NUM_ANGLES * FAR_CONTEXT_CHANNELS  # 480
 
 
 def _fields() -> list[pa.Field]:
@@ -69,6 +76,12 @@ def _fields() -> list[pa.Field]:
 
 SCHEMA: pa.Schema = pa.schema(_fields(), metadata={VERSION_KEY: str(SCHEMA_VERSION).encode()})
 COLUMNS: tuple[str, ...] = tuple(SCHEMA.names)
+FAR_FIELD = pa.field(FAR_CONTEXT, pa.list_(pa.float32(), FAR_SIZE), nullable=False)
+SCHEMA_FAR: pa.Schema = pa.schema(_fields() + [FAR_FIELD], metadata=SCHEMA.metadata)
+
+
+def _schema(far: bool) -> pa.Schema:
+    return SCHEMA_FAR if far else SCHEMA
 
 
 @dataclasses.dataclass
@@ -87,6 +100,7 @@ class WaypointRecord:
     target_positions: np.ndarray  # (k, 2) raw neighbour (x, z), metres
     panorama_path: str = ""
     panorama_index: int = 0
+    far_context: np.ndarray | None = None  # (120, 4) float32 far-context states, or None (no column)
 
 
 # ----------------------------------------------------------------------------------------- write
@@ -107,8 +121,13 @@ def _fixed_list(flat: np.ndarray, size: int, value_type: pa.DataType) -> pa.Arra
 
 
 def records_to_table(records: list[WaypointRecord]) -> pa.Table:
-    """Build a table with :data:`SCHEMA` from records (ValueError on bad shapes)."""
+    """Build a table with :data:`SCHEMA` from records (ValueError on bad shapes); with
+    :data:`SCHEMA_FAR` when every record has ``far_context`` (some but not all: ValueError)."""
     n = len(records)
+    has_far = [r.far_context is not None for r in records]
+    far = bool(n) and all(has_far)
+    if any(has_far) and not far:
+        raise ValueError("far_context given for some records but not all")
     pos = np.zeros((n, 3), np.float32)
     maps = {c: np.zeros((n, GRID_SIZE), np.uint8) for c in MAP_COLUMNS}
     target = np.zeros((n, GRID_SIZE), np.float32)
@@ -141,7 +160,17 @@ def records_to_table(records: list[WaypointRecord]) -> pa.Table:
         "panorama_path": pa.array([r.panorama_path for r in records], pa.string()),
         "panorama_index": pa.array(np.array([r.panorama_index for r in records], np.int32), pa.int32()),
     }
-    return pa.Table.from_arrays([cols[c] for c in COLUMNS], schema=SCHEMA)
+    if far:
+        ctx = np.zeros((n, FAR_SIZE), np.float32)
+        for i, r in enumerate(records):
+            c = np.asarray(r.far_context, np.float32)
+            if c.shape not in ((NUM_ANGLES, FAR_CONTEXT_CHANNELS), (FAR_SIZE,)):
+                raise ValueError(f"{r.scene_id}/{r.node_id}: far_context has shape {c.shape}, "
+                                 f"expected ({NUM_ANGLES}, {FAR_CONTEXT_CHANNELS})")
+            ctx[i] = c.reshape(FAR_SIZE)
+        cols[FAR_CONTEXT] = _fixed_list(ctx.reshape(-1), FAR_SIZE, pa.float32())
+    schema = _schema(far)
+    return pa.Table.from_arrays([cols[c] for c in schema.names], schema=schema)
 
 
 def write_waypoint_table(
@@ -151,12 +180,15 @@ def write_waypoint_table(
 
     Each list must hold the rows of exactly one scene and a scene may appear only once; rows
     are checked as the reader checks them (InputError naming the column). Returns the number
-    of rows written. Output bytes depend only on the input (zstd, no statistics).
+    of rows written. Output bytes depend only on the input (zstd, no statistics). The first
+    non-empty scene decides whether the optional ``far_context`` column is written; every later
+    scene must agree (ValueError).
     """
     seen: set[str] = set()
     rows = 0
     with atomic_path(path) as tmp:
-        with pq.ParquetWriter(tmp, SCHEMA, compression="zstd", write_statistics=False) as writer:
+        writer: pq.ParquetWriter | None = None
+        try:
             for records in records_by_scene:
                 if not records:
                     continue
@@ -168,9 +200,18 @@ def write_waypoint_table(
                     raise ValueError(f"scene {scene!r} given twice; each scene must be one row group")
                 seen.add(scene)
                 table = records_to_table(records)
+                if writer is None:
+                    writer = pq.ParquetWriter(tmp, table.schema, compression="zstd", write_statistics=False)
+                elif table.schema.names != writer.schema.names:
+                    raise ValueError(f"scene {scene!r}: far_context present in some scenes but not in others")
                 validate_table(table, f"{path} (scene {scene})")
                 writer.write_table(table, row_group_size=len(records))
                 rows += len(records)
+            if writer is None:
+                writer = pq.ParquetWriter(tmp, SCHEMA, compression="zstd", write_statistics=False)
+        finally:
+            if writer is not None:
+                writer.close()
     return rows
 
 
@@ -210,7 +251,9 @@ def _check_schema(path: Path, schema: pa.Schema) -> None:
         got = schema.field(field.name).type
         if got != field.type:
             raise _bad(path, field.name, f"type {got}, expected {field.type}")
-    extra = [n for n in schema.names if n not in COLUMNS]
+    if FAR_CONTEXT in schema.names and schema.field(FAR_CONTEXT).type != FAR_FIELD.type:
+        raise _bad(path, FAR_CONTEXT, f"type {schema.field(FAR_CONTEXT).type}, expected {FAR_FIELD.type}")
+    extra = [n for n in schema.names if n not in COLUMNS and n != FAR_CONTEXT]
     if extra:
         raise InputError(f"waypoint table {path}: unexpected columns {extra}")
 
@@ -236,6 +279,11 @@ def validate_table(table: pa.Table, source: str) -> None:
     _check_range(source, table, "target_positions", -MAX_COORD, MAX_COORD, integral=False)
     _check_range(source, table, "heading", 0.0, 2.0 * math.pi + 1e-5, integral=False)
     _check_range(source, table, "panorama_index", 0, np.iinfo(np.int32).max, integral=True)
+    if FAR_CONTEXT in table.schema.names:
+        col = table.column(FAR_CONTEXT)
+        if col.null_count or pc.list_flatten(col).null_count:
+            raise _bad(source, FAR_CONTEXT, "null values")
+        _check_range(source, table, FAR_CONTEXT, 0.0, 1.0, integral=False)
 
 
 def read_waypoint_table(path: str | os.PathLike[str]) -> pa.Table:
@@ -254,8 +302,9 @@ def read_waypoint_table(path: str | os.PathLike[str]) -> pa.Table:
     except (pa.ArrowException, OSError) as exc:
         raise InputError(f"waypoint table {p} is not a readable Parquet file: {exc}") from exc
     _check_schema(p, schema)
+    names = list(COLUMNS) + ([FAR_CONTEXT] if FAR_CONTEXT in schema.names else [])
     try:
-        table = pf.read(columns=list(COLUMNS))
+        table = pf.read(columns=names)
     except (pa.ArrowException, OSError) as exc:
         raise InputError(f"waypoint table {p} could not be read: {exc}") from exc
     validate_table(table, str(p))
@@ -280,7 +329,8 @@ def load_waypoint_arrays(path: str | os.PathLike[str]) -> dict[str, object]:
 
     Keys: scene_id, node_id, split, panorama_path (N,) object; position (N, 3) float32;
     heading (N,) float32; obstacle_gradient, obstacle_height, open_mask (N, 120, 12) uint8;
-    target (N, 120, 12) float32; target_positions list of (k, 2) float32; panorama_index (N,) int32.
+    target (N, 120, 12) float32; target_positions list of (k, 2) float32; panorama_index (N,) int32;
+    far_context (N, 120, 4) float32 only when the table has that column.
     """
     table = read_waypoint_table(path)
     n = table.num_rows
@@ -298,4 +348,6 @@ def load_waypoint_arrays(path: str | os.PathLike[str]) -> dict[str, object]:
     bounds = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
     out["target_positions"] = [tp_flat[bounds[i] : bounds[i + 1]].copy() for i in range(n)]
     out["panorama_index"] = table.column("panorama_index").to_numpy().astype(np.int32).reshape(n)
+    if FAR_CONTEXT in table.schema.names:
+        out[FAR_CONTEXT] = _flat(table, FAR_CONTEXT, np.float32).reshape(n, NUM_ANGLES, FAR_CONTEXT_CHANNELS)
     return out

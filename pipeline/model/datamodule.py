@@ -15,7 +15,10 @@ input is chosen by ``DataConfig.input``:
 
 Each item is a dict of tensors: ``input``, ``target`` (peak-10 heatmap), ``open_mask``
 (1 = open), ``mask_map`` (the obstacle map used for linear-reachability masking, all zeros when
-``mask`` is ``'none'``) and ``index`` (row in the table).
+``mask`` is ``'none'``) and ``index`` (row in the table). With ``DataConfig.context = 'far'``
+(obstacle inputs only) also ``context``: the table's optional ``far_context`` column
+``(120, 4)`` float32 (:mod:`pipeline.far_context`); a table without that column is an
+:class:`~pipeline.io.InputError` (rebuild the maps with ``obstacle_maps.far_context: true``).
 
 Rotation augmentation (train only, ``rotate``): the whole sample is rolled by a random number of
 angle rows, by whole views (10 rows) for depth. The obstacle predictor is equivariant to shifts
@@ -41,6 +44,7 @@ from pipeline.waypoint_table import load_waypoint_arrays
 
 InputKind = Literal["gradient", "height", "depth"]
 MaskKind = Literal["input", "gradient", "height", "none"]
+ContextKind = Literal["none", "far"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,8 +60,13 @@ class DataConfig:
     depth_size: int = 64
     panorama_root: str = "."
     cache_depth: bool = True
+    context: ContextKind = "none"  # 'far': also feed the table's far_context column (obstacle inputs)
 
     def validate(self) -> None:
+        if self.context not in ("none", "far"):
+            raise ValueError(f"context must be none|far, got {self.context!r}")
+        if self.context == "far" and self.input == "depth":
+            raise ValueError("context 'far' is for the obstacle-map inputs, not depth")
         if self.batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
         if self.num_workers < 0:
@@ -94,6 +103,9 @@ class WaypointDataset(Dataset):
         zeros = np.zeros_like(arrays["obstacle_gradient"])
         src = config.mask_source
         self._mask_map = zeros if src == "none" else arrays[src]
+        if config.context == "far" and "far_context" not in arrays:
+            raise InputError("data.context is 'far' but the waypoint table has no far_context column "
+                             "(rebuild obstacle maps and waypoints with obstacle_maps.far_context: true)")
 
     def __len__(self) -> int:
         return int(self.arrays["target"].shape[0])
@@ -131,6 +143,8 @@ class WaypointDataset(Dataset):
             "open_mask": torch.from_numpy(self.arrays["open_mask"][i].astype(np.float32)),
             "mask_map": torch.from_numpy(self._mask_map[i].astype(np.float32)),
         }
+        if self.config.context == "far":
+            item["context"] = torch.from_numpy(np.array(self.arrays["far_context"][i], dtype=np.float32))
         if self.rotate:
             views = self.config.input == "depth"
             k = int(torch.randint(NUM_VIEWS if views else NUM_ANGLES, ()).item())

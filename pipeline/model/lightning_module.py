@@ -32,6 +32,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from pipeline.conventions import FAR_CONTEXT_CHANNELS
 from pipeline.io import InputError
 from pipeline.model.datamodule import DataConfig
 from pipeline.model.decoding import DecodeConfig, decode, linear_reachability_mask, waypoint_scores
@@ -77,6 +78,10 @@ class TrainConfig:
             raise ValueError(f"epochs must be >= 1, got {self.epochs}")
         if (self.model == "depth") != (self.data.input == "depth"):
             raise ValueError(f"model '{self.model}' does not match data.input '{self.data.input}'")
+        want = FAR_CONTEXT_CHANNELS if self.data.context == "far" else 0
+        if self.model == "obstacle" and self.obstacle.context_channels != want:
+            raise ValueError(f"data.context '{self.data.context}' needs obstacle.context_channels {want}, "
+                             f"got {self.obstacle.context_channels}")
         if self.log_every_n_steps < 1:
             raise ValueError("log_every_n_steps must be >= 1")
 
@@ -123,11 +128,11 @@ class WaypointModule(L.LightningModule):
         self._val_sums: dict[str, float] = {}
         self.history: list[dict[str, float]] = []
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.model(x)
+    def forward(self, x: torch.Tensor, context: torch.Tensor | None = None) -> torch.Tensor:
+        return self.model(x) if context is None else self.model(x, context)
 
     def _loss(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-        logits = self.model(batch["input"])
+        logits = self(batch["input"], batch.get("context"))
         loss = waypoint_loss(self.cfg.loss, logits, batch["target"], batch["mask_map"], self.cfg.decode.include_first)
         return loss, logits
 

@@ -1,5 +1,6 @@
 """Stage ``obstacle_maps``: gradient and fixed-height obstacle maps from every panorama ->
-data/obstacle_maps/<scene>.npz (node_ids, gradient (N,120,12), height (N,120,12), uint8)."""
+data/obstacle_maps/<scene>.npz (node_ids, gradient (N,120,12), height (N,120,12), uint8; with
+``obstacle_maps.far_context`` also far_context (N,120,4) float32, :mod:`pipeline.far_context`)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.conventions import pinhole_intrinsics
+from pipeline.conventions import FAR_CONTEXT_CHANNELS, pinhole_intrinsics
+from pipeline.far_context import far_context
 from pipeline.io import atomic_path, savez_atomic
 from pipeline.obstacle_map import ObstacleConfig, obstacle_maps
 from pipeline.panorama_store import PanoramaReader
@@ -33,6 +35,20 @@ def read_obstacle_maps(scene_id: str, root: Path = OBSTACLE_DIR) -> dict[str, tu
     return {str(n): (g, h) for n, g, h in zip(data["node_ids"], data["gradient"], data["height"])}
 
 
+def read_far_context(scene_id: str, root: Path = OBSTACLE_DIR) -> dict[str, np.ndarray] | None:
+    """{node_id: far context (120, 4) float32} of one scene, or None when the maps were built
+    without ``obstacle_maps.far_context``."""
+    from pipeline.io import InputError
+
+    path = obstacle_path(scene_id, root)
+    if not path.is_file():
+        raise InputError(f"obstacle maps not found: {path}")
+    data = np.load(path, allow_pickle=False)
+    if "far_context" not in data.files:
+        return None
+    return {str(n): c for n, c in zip(data["node_ids"], data["far_context"])}
+
+
 def main() -> None:
     params = stage_params()
     cfg = build(ObstacleConfig, section(params, "obstacle_maps"), "obstacle_maps")
@@ -44,16 +60,22 @@ def main() -> None:
         tmp.mkdir(parents=True)
         for f in progress(files, "obstacle maps", len(files)):
             with PanoramaReader(f) as reader:
-                grads, heights = [], []
+                grads, heights, far = [], [], []
                 for i in range(len(reader)):
-                    g, h = obstacle_maps(reader.depth(i), k, body.camera_height, cfg)
+                    depth = reader.depth(i)
+                    g, h = obstacle_maps(depth, k, body.camera_height, cfg)
                     grads.append(g)
                     heights.append(h)
+                    if cfg.far_context:
+                        far.append(far_context(depth, k, body.camera_height, cfg))
                 ids = np.asarray(reader.node_ids, dtype=str)
                 scene_id = reader.scene_id
             grad = np.stack(grads) if grads else np.zeros((0, 120, 12), np.uint8)
             hgt = np.stack(heights) if heights else np.zeros((0, 120, 12), np.uint8)
-            savez_atomic(obstacle_path(scene_id, tmp), node_ids=ids, gradient=grad, height=hgt)
+            extra = {}
+            if cfg.far_context:
+                extra["far_context"] = np.stack(far) if far else np.zeros((0, 120, FAR_CONTEXT_CHANNELS), np.float32)
+            savez_atomic(obstacle_path(scene_id, tmp), node_ids=ids, gradient=grad, height=hgt, **extra)
             total_nodes += len(ids)
             if len(ids):
                 obstacle_frac.append((grad.mean(), hgt.mean()))

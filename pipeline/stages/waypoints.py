@@ -19,7 +19,7 @@ from pipeline.scenes.index import read_index
 from pipeline.scenes.mesh import load_scene, raycasting_scene
 from pipeline.stages.common import global_seed, print_summary, progress, stage_params, timed
 from pipeline.stages.navigability import nav_path
-from pipeline.stages.obstacle_maps import read_obstacle_maps
+from pipeline.stages.obstacle_maps import read_far_context, read_obstacle_maps
 from pipeline.stages.render import figure_candidates
 from pipeline.waypoint_table import write_waypoint_table
 
@@ -48,6 +48,7 @@ def panorama_headings(path: str | Path) -> dict[str, float]:
 def _scene_records(entry, graph, split: str, stage: WaypointsStage, counters: dict, sample_out: list):
     nav = NavigabilityModel.load(nav_path(entry.scene_id))
     maps = read_obstacle_maps(entry.scene_id)
+    far = read_far_context(entry.scene_id)  # None unless obstacle_maps.far_context
     mesh = load_scene(entry.folder)
     rc = raycasting_scene(mesh)
     pano = str(panorama_path("data/panoramas", entry.scene_id))
@@ -62,6 +63,8 @@ def _scene_records(entry, graph, split: str, stage: WaypointsStage, counters: di
     for node_id, gt in kept.items():
         grad, hgt = maps[node_id]
         records.append(to_waypoint_record(gt, entry.scene_id, node_id, split, grad, hgt, pano, index[node_id]))
+        if far is not None:
+            records[-1].far_context = far[node_id]
         sloped = sloped_cells(rc, mesh, gt.position, gt.heading)
         for name, m in zip(MAPS, (grad, hgt)):
             reach = reachable_cells(m)
