@@ -306,8 +306,35 @@ def test_attention_dropout_is_separate_from_residual_dropout() -> None:
     quiet = ObstaclePredictor(ObstaclePredictorConfig(d_model=16, heads=2, ff=32, dropout=0.0, attention_dropout=0.0)).train()
     assert torch.equal(quiet(x), quiet(x))
     default = ObstaclePredictor(ObstaclePredictorConfig(d_model=16, heads=2, ff=32, dropout=0.3))
-    assert all(layer.self_attn.dropout == 0.3 for layer in default.encoder.layers)
+    assert all(layer.attention_dropout == 0.3 for layer in default.encoder.layers)
     off = ObstaclePredictor(ObstaclePredictorConfig(d_model=16, heads=2, ff=32, dropout=0.3, attention_dropout=0.0))
-    assert all(layer.self_attn.dropout == 0.0 and layer.dropout1.p == 0.3 for layer in off.encoder.layers)
+    assert all(layer.attention_dropout == 0.0 and layer.dropout.p == 0.3 for layer in off.encoder.layers)
     with pytest.raises(ValueError, match="attention_dropout"):
         ObstaclePredictorConfig(attention_dropout=1.5).validate()
+
+
+@pytest.mark.parametrize("band", [None, 3])
+def test_sdpa_encoder_matches_torch_transformer_encoder(band: int | None) -> None:
+    """pipeline.model.encoder computes what nn.TransformerEncoder (pre-norm, GELU, batch first)
+    computes with the same weights, with and without the circular band mask (True = blocked)."""
+    from torch import nn
+
+    from pipeline.model.encoder import Encoder
+
+    torch.manual_seed(0)
+    d, heads, ff, tokens = 32, 4, 64, 40
+    layer = nn.TransformerEncoderLayer(d, heads, ff, 0.0, activation="gelu", batch_first=True, norm_first=True)
+    ref = nn.TransformerEncoder(layer, 2, enable_nested_tensor=False).eval()
+    ours = Encoder(d, heads, ff, 0.0, 2).eval()
+    for a, b in zip(ref.layers, ours.layers):
+        for name in ("norm1", "norm2", "linear1", "linear2"):
+            getattr(b, name).load_state_dict(getattr(a, name).state_dict())
+        b.out_proj.load_state_dict(a.self_attn.out_proj.state_dict())
+        b.qkv.weight.data.copy_(a.self_attn.in_proj_weight)
+        b.qkv.bias.data.copy_(a.self_attn.in_proj_bias)
+    x = torch.rand(3, tokens, d)
+    mask = circular_band_mask(tokens, band)
+    with torch.no_grad():
+        torch.testing.assert_close(ours(x, mask=mask), ref(x, mask=mask), atol=1e-5, rtol=1e-5)
+        if mask is not None:  # the mask matters
+            assert not torch.allclose(ours(x, mask=mask), ours(x), atol=1e-3)

@@ -12,7 +12,7 @@ flattened ``rows_per_token x 12`` block, embedded by one shared ``Linear``. Ther
 positional embedding**. Relative (circular) angular context comes from a circular 1-D
 convolution over neighbouring tokens before attention, and optionally from a circular attention
 band (each token attends only to tokens within ``attention_band`` steps, across the 0/360 seam).
-Two ``nn.TransformerEncoder`` layers (batch_first, pre-norm) follow, then a shared classification
+Two pre-norm encoder layers (:mod:`pipeline.model.encoder`, fused SDPA attention) follow, then a shared classification
 head ``Linear -> ReLU -> Linear(rows_per_token * 12)`` maps every token back to its rows.
 
 Every operation is either per-token or circularly shift-equivariant, so rolling the input by
@@ -29,6 +29,7 @@ import torch
 from torch import nn
 
 from pipeline.conventions import NUM_ANGLES, NUM_DISTANCES
+from pipeline.model.encoder import Encoder
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,20 +87,15 @@ def circular_band_mask(num_tokens: int, band: int | None) -> torch.Tensor | None
 
 def transformer_encoder(
     d_model: int, heads: int, ff: int, dropout: float, layers: int, attention_dropout: float | None = None
-) -> nn.TransformerEncoder:
-    """A stack of pre-norm, batch-first ``TransformerEncoderLayer`` s with GELU.
+) -> Encoder:
+    """A stack of pre-norm, batch-first encoder layers with GELU (:mod:`pipeline.model.encoder`).
 
     ``dropout`` applies to the residual and feed-forward paths; ``attention_dropout`` to the
-    attention weights (``None`` = ``dropout``, torch's default). Dropout on the (B, heads, 120, 120)
-    attention weights dominates a CPU training step (the CPU Bernoulli sampler is slow:
-    ``benchmarks/bench_step_speed.py``), so the obstacle model's params set it to 0.
+    attention weights (``None`` = ``dropout``, as torch's ``TransformerEncoderLayer``). Dropout on the
+    (B, heads, 120, 120) attention weights dominates a CPU training step (the CPU Bernoulli sampler
+    is slow: ``benchmarks/bench_step_speed.py``), so the obstacle model's params set it to 0.
     """
-    layer = nn.TransformerEncoderLayer(
-        d_model, heads, dim_feedforward=ff, dropout=dropout, activation="gelu", batch_first=True, norm_first=True
-    )
-    if attention_dropout is not None:
-        layer.self_attn.dropout = float(attention_dropout)
-    return nn.TransformerEncoder(layer, num_layers=layers, enable_nested_tensor=False)
+    return Encoder(d_model, heads, ff, dropout, layers, attention_dropout)
 
 
 class ObstaclePredictor(nn.Module):
