@@ -23,11 +23,11 @@ CAM_H = 1.25
 SIZE = 64
 
 
-def synthetic_panorama(wall: float | None, max_depth: float = 10.0) -> np.ndarray:
-    """(12, 64, 64) z-depth of an infinite floor and (optionally) a wall plane ``wall`` metres
+def synthetic_panorama(wall: float | None, max_depth: float = 10.0, size: int = SIZE) -> np.ndarray:
+    """(12, size, size) z-depth of an infinite floor and (optionally) a wall plane ``wall`` metres
     ahead of the agent (perpendicular to heading 0, so rows behind never see it); 0 beyond max_depth."""
-    k = pinhole_intrinsics(SIZE, SIZE, 90.0)
-    px = np.arange(SIZE) + 0.5
+    k = pinhole_intrinsics(size, size, 90.0)
+    px = np.arange(size) + 0.5
     a = ((px - k[0, 2]) / k[0, 0])[None, None, :]
     b = ((px - k[1, 2]) / k[1, 1])[None, :, None]
     theta = VIEW_STEP * np.arange(12)[:, None, None] + np.arctan(a)
@@ -179,3 +179,32 @@ def test_context_variant_trains_evaluates_and_is_refused_by_export(tmp_path: Pat
     with pytest.raises(InputError, match="far-context model"):
         load_checkpoint_module(res["best_ckpt"])
     assert not math.isnan(float(logits.std()))
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_obstacle_maps_stage_stores_far_context(tmp_path: Path, monkeypatch, enabled: bool) -> None:
+    import yaml
+
+    from pipeline.panorama_store import PanoramaWriter, decode_depth, encode_depth
+    from pipeline.stages import obstacle_maps as stage
+
+    params = yaml.safe_load((Path(__file__).resolve().parent.parent / "params.yaml").read_text())
+    params["obstacle_maps"]["far_context"] = enabled
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    monkeypatch.chdir(tmp_path)
+    body = params["embodiment"]["presets"][params["embodiment"]["preset"]]
+    size = int(body["depth_width"])
+    panos = [synthetic_panorama(wall=5.0, size=size), synthetic_panorama(wall=None, size=size)]
+    with PanoramaWriter(tmp_path / "data/panoramas/toy.arrow", "toy", (12, size, size)) as w:
+        for j, d in enumerate(panos):
+            w.add(f"n{j}", np.zeros(3), 0.0, d)
+    stage.main()
+    got = stage.read_far_context("toy")
+    if not enabled:
+        assert got is None and set(stage.read_obstacle_maps("toy")) == {"n0", "n1"}
+        return
+    k = pinhole_intrinsics(size, size, float(body["hfov"]))
+    for j, d in enumerate(panos):  # stored = computed from the (millimetre-quantised) stored depth
+        np.testing.assert_array_equal(got[f"n{j}"], far_context(decode_depth(encode_depth(d)), k, float(body["camera_height"])))
+    np.testing.assert_array_equal(got["n0"][0], [FAR_FREE, FAR_OBSTACLE, FAR_UNOBSERVED, FAR_UNOBSERVED])
+    assert np.all(got["n1"] == FAR_FREE)
