@@ -6,6 +6,8 @@ its alternative in the same run, interleaved A, B, A, B (the machine is shared: 
 
 * obstacle model: ``attention_dropout`` 0 (params) vs = ``dropout`` (torch's default). Dropout on
   the (B, heads, 120, 120) attention weights goes through the CPU Bernoulli sampler, which is slow;
+* obstacle model: the encoder of :mod:`pipeline.model.encoder` (fused SDPA) vs torch's
+  ``nn.TransformerEncoder`` with the same settings (both ``attention_dropout`` from params);
 * depth baseline: CNN weights ``channels_last`` (the model's default) vs contiguous NCHW.
 
 Usage: ``python -m benchmarks.bench_step_speed [--steps 15] [--rounds 2] [--out ...]``
@@ -90,6 +92,20 @@ def main(argv: list[str] | None = None) -> None:
     obstacle_runs = interleaved({f"attention_dropout={att}": lambda: obstacle(att),
                                  f"attention_dropout=dropout ({obstacle_cfg.obstacle.dropout})": lambda: obstacle(None)},
                                 args.rounds)
+
+    def torch_encoder() -> float:
+        torch.manual_seed(0)
+        c = obstacle_cfg.obstacle
+        model = ObstaclePredictor(c)
+        layer = nn.TransformerEncoderLayer(c.d_model, c.heads, dim_feedforward=c.ff, dropout=c.dropout,
+                                           activation="gelu", batch_first=True, norm_first=True)
+        if c.attention_dropout is not None:
+            layer.self_attn.dropout = float(c.attention_dropout)
+        model.encoder = nn.TransformerEncoder(layer, num_layers=c.layers, enable_nested_tensor=False)
+        return step_seconds(model, obstacle_in, target, args.steps)
+
+    encoder_runs = interleaved({"pipeline.model.encoder (SDPA)": lambda: obstacle(att),
+                                "nn.TransformerEncoder": torch_encoder}, args.rounds)
     depth_runs = interleaved({"channels_last": lambda: depth(True), "contiguous": lambda: depth(False)}, args.rounds)
 
     def ratio(runs: dict[str, list[float]]) -> float:
@@ -102,6 +118,8 @@ def main(argv: list[str] | None = None) -> None:
                   "note": "seconds per training step; shared machine: compare within this run only"},
         "obstacle_gradient_s_per_step": obstacle_runs,
         "obstacle_speedup": ratio(obstacle_runs),
+        "encoder_s_per_step": encoder_runs,
+        "encoder_speedup": ratio(encoder_runs),
         "depth_s_per_step": depth_runs,
         "depth_speedup": ratio(depth_runs),
     }
