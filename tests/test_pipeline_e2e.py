@@ -167,11 +167,13 @@ def test_metrics_json_is_the_predictions_recomputed(tiny_repo):
     saved = json.loads((root / "reports/waypoint_metrics.json").read_text())
     again = recompute_metrics(root / "data/predictions/val_unseen.parquet", root / "data/waypoints/val_unseen.parquet")
     rows = {k: v for k, v in saved.items() if isinstance(v, dict)}
-    assert set(again) == set(rows) and len(rows) == 5
+    detail = json.loads((root / "reports/waypoint_metrics_detail.json").read_text())["rows"]
+    assert len(rows) == 5 and set(rows) <= set(again) == set(detail)  # threshold rows: detail report only
     for key, m in again.items():
         for k in HEADLINE_KEYS:
-            assert rows[key][k] == pytest.approx(m[k], rel=1e-9, abs=1e-12), (key, k)
-    detail = json.loads((root / "reports/waypoint_metrics_detail.json").read_text())["rows"]
+            assert detail[key][k] == pytest.approx(m[k], rel=1e-9, abs=1e-12), (key, k)
+            if key in rows:
+                assert rows[key][k] == pytest.approx(m[k], rel=1e-9, abs=1e-12), (key, k)
     table = (root / "reports/waypoint_table.md").read_text().splitlines()
     for key, m in rows.items():
         line = next(x for x in table if x.startswith(f"| {detail[key]['label']} |"))

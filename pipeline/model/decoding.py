@@ -30,6 +30,16 @@ Differences from DC-VLN's code, on purpose:
 * The distance axis is **not** circular (DC-VLN's wrap let a peak at bin 11 suppress bins 0..4).
 * Rows are integers (DC-VLN's ``ix / 12`` true division shifted the window by a fraction).
 
+Variable number of waypoints (``min_score`` / ``min_score_rel``, off by default): ``k`` is then
+the upper bound and a pick is kept only if its masked logit is at least the threshold; the first
+``k_min`` picks are always kept (a node with no waypoint strands the navigator). The logits of the
+learned models are **heatmap values**: they regress DC-VLN's peak-10 target heatmap by MSE (a
+true waypoint cell is 10, the Gaussian falls to 0 away from it), so ``min_score`` is in those
+units (the trained models' peaks are far lower than 10, about 1-5: the regression is blurred);
+``min_score_rel`` is a fraction of the node's first (best) pick's logit. Picks come out in
+non-increasing logit order, so a threshold cuts a prefix: NMS and its tie-breaking are unchanged
+and thresholding never reorders picks. Outputs stay padded to ``k`` with the validity mask.
+
 Waypoints are cells ``(row, col)``; angle ``row * 3 deg`` clockwise from the heading, distance
 ``0.25 (col + 1)`` m; world ``(x, z)`` via :func:`pipeline.conventions.cell_to_world`.
 """
@@ -46,7 +56,13 @@ from pipeline.conventions import NUM_ANGLES, NUM_DISTANCES, cell_to_world, colum
 
 @dataclasses.dataclass(frozen=True)
 class DecodeConfig:
-    """NMS settings (DC-VLN: k 5, window +-5 rows, +-7 distance bins, no threshold)."""
+    """NMS settings (DC-VLN: k 5, window +-5 rows, +-7 distance bins, no threshold).
+
+    ``k`` is the number of picks (fixed K), or their upper bound when a score threshold is set:
+    ``min_score`` (masked logit, heatmap units of the peak-10 target; ``None`` = off) and/or
+    ``min_score_rel`` (fraction of the node's first pick's logit; 0 = off). The first ``k_min``
+    picks are kept whatever their score.
+    """
 
     k: int = 5
     nms_rows: int = 5
@@ -54,10 +70,24 @@ class DecodeConfig:
     min_prob: float = 0.0
     include_first: bool = False  # also allow the first obstacle cell of a row (its lower edge)
     tie_tol: float = 1e-4  # logits this close to the best remaining one are ties (export parity atol)
+    min_score: float | None = None  # absolute threshold on the masked logit (heatmap units); None = fixed K
+    min_score_rel: float = 0.0  # threshold as a fraction of the first pick's logit, in [0, 1]; 0 = off
+    k_min: int = 1  # picks always kept when a threshold is set (1 <= k_min <= k)
+
+    @property
+    def thresholded(self) -> bool:
+        """True when a score threshold makes the number of waypoints variable."""
+        return self.min_score is not None or self.min_score_rel > 0.0
 
     def validate(self) -> None:
         if self.k < 1:
             raise ValueError(f"k must be >= 1, got {self.k}")
+        if not 1 <= self.k_min <= self.k:
+            raise ValueError(f"k_min must be in [1, k = {self.k}], got {self.k_min}")
+        if self.min_score is not None and not np.isfinite(self.min_score):
+            raise ValueError(f"min_score must be a finite number or null, got {self.min_score}")
+        if not 0.0 <= self.min_score_rel <= 1.0:
+            raise ValueError(f"min_score_rel must be in [0, 1], got {self.min_score_rel}")
         if not self.tie_tol >= 0.0:
             raise ValueError(f"tie_tol must be >= 0, got {self.tie_tol}")
         if self.nms_rows < 0 or self.nms_cols < 0:
@@ -196,6 +226,16 @@ def _keep_best(cand: torch.Tensor, key: torch.Tensor, tol: float) -> torch.Tenso
     return cand & (k >= best - tol)
 
 
+def _above_threshold(best: torch.Tensor, first: torch.Tensor, config: DecodeConfig) -> torch.Tensor:
+    """(B,) bool: the pick's logit ``best`` passes ``min_score`` and ``min_score_rel * first``."""
+    ok = torch.ones_like(best, dtype=torch.bool)
+    if config.min_score is not None:
+        ok = ok & (best >= config.min_score)
+    if config.min_score_rel > 0.0:
+        ok = ok & (best >= config.min_score_rel * first)
+    return ok
+
+
 @torch.no_grad()
 def nms(logits: torch.Tensor, config: DecodeConfig = DecodeConfig()) -> Waypoints:
     """Greedy circular NMS on (already masked) logits ``(B, 120, 12)``; see the module docstring."""
@@ -214,8 +254,11 @@ def nms(logits: torch.Tensor, config: DecodeConfig = DecodeConfig()) -> Waypoint
     cols = torch.full((b, config.k), -1, dtype=torch.int64)
     scores = torch.zeros((b, config.k))
     valid = torch.zeros((b, config.k), dtype=torch.bool)
+    first = torch.full((b,), float("-inf"), device=device)  # logit of each sample's first pick
     for i in range(config.k):
         best, ix = work.max(dim=1)
+        if i == 0:
+            first = best
         cand = work >= (best - config.tie_tol)[:, None]
         tied = torch.isfinite(best) & (cand.sum(dim=1) > 1)
         if bool(tied.any()):  # break ties on the tied samples only
@@ -236,6 +279,8 @@ def nms(logits: torch.Tensor, config: DecodeConfig = DecodeConfig()) -> Waypoint
             ix[t] = ct.to(torch.uint8).argmax(dim=1)  # first remaining candidate (lowest column)
         p = probs.gather(1, ix[:, None])[:, 0]
         ok = torch.isfinite(best) & (p > config.min_prob) if config.min_prob > 0 else torch.isfinite(best)
+        if config.thresholded and i >= config.k_min:
+            ok = ok & _above_threshold(best, first, config)
         r, c = ix // NUM_DISTANCES, ix % NUM_DISTANCES
         picked[:, i] = torch.where(ok, r, -1)
         rows[:, i] = picked[:, i].cpu()
@@ -252,7 +297,8 @@ def decode(
     obstacle_map: torch.Tensor | np.ndarray | None = None,
     config: DecodeConfig = DecodeConfig(),
 ) -> Waypoints:
-    """Mask by linear reachability of ``obstacle_map`` (if given), then NMS top-K.
+    """Mask by linear reachability of ``obstacle_map`` (if given), then NMS top-K (or up to ``k``
+    above the score threshold, see :class:`DecodeConfig`).
 
     ``logits``: ``(B, 120, 12)`` or a single ``(120, 12)`` map (then B = 1).
     """
@@ -261,7 +307,7 @@ def decode(
         lg = lg[None]
     reach = None
     if obstacle_map is not None:
-        om = torch.as_tensor(obstacle_map)
+        om = obstacle_map if isinstance(obstacle_map, torch.Tensor) else torch.from_numpy(np.array(obstacle_map))
         om = om[None] if om.ndim == 2 else om
         reach = linear_reachability_mask(om, config.include_first).to(lg.device)  # type: ignore[union-attr]
     return nms(mask_logits(lg.float(), reach), config)

@@ -3,7 +3,9 @@
 Rows (the paper's Table III layout): our predictor on the gradient map with the
 linear-reachability mask; the same without the mask; our model trained and masked on the
 fixed-height map; the DC-VLN/ETPNav-style depth-input baseline (no mask, as in DC-VLN); the
-learning-free reference. Every metric carries a percentile bootstrap CI resampling scenes
+learning-free reference; and, for each row named in ``evaluate.threshold_rows``, the same
+logits decoded with a score threshold (a variable number of waypoints, at most ``decode.k``:
+row key ``<row>_threshold``, label "..., threshold decoding"). Every metric carries a percentile bootstrap CI resampling scenes
 (headline) and one resampling nodes (detail). Writes reports/waypoint_metrics.json (DVC metrics:
 the five metrics per row, the CI bounds of %Open and Avg_Score for the rows the paper's claims
 compare: :data:`CI_ROWS`), reports/waypoint_metrics_detail.json (all
@@ -17,16 +19,16 @@ from __future__ import annotations
 import dataclasses
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
 from pipeline.evaluate_model import (BootstrapConfig, Scored, checkpoint_logits, difference_notes, headline,
                                      model_logits, paired_differences, score_logits)
 from pipeline.io import write_json, write_text
-from pipeline.metrics.waypoint import PUBLISHED_NOTE, PUBLISHED_TABLE_III, format_table_markdown
+from pipeline.metrics.waypoint import HEADLINE_KEYS, PUBLISHED_NOTE, PUBLISHED_TABLE_III, format_table_markdown
 from pipeline.model.decoding import DecodeConfig
-from pipeline.params import build, section
+from pipeline.params import ParamsError, build, section
 from pipeline.predictions import write_predictions
 from pipeline.stages.common import derived_seed, global_seed, print_summary, progress, stage_params
 from pipeline.stages.train import tracking_uri
@@ -42,6 +44,30 @@ class EvaluateStage:
     figure_nodes: int = 6
     batch_size: int = 64
     bootstrap: BootstrapConfig = BootstrapConfig()
+    # row key of ROWS -> overrides of ``decode`` (min_score / min_score_rel / k_min) for an extra
+    # "threshold decoding" row of that predictor; chosen on train by benchmarks/bench_decoding_threshold.py
+    threshold_rows: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+
+    def validate(self) -> None:
+        for key in self.threshold_rows:
+            if key not in ROWS or ROWS[key][1] is None:
+                raise ValueError(f"threshold_rows: {key!r} is not a trained row of {sorted(k for k, v in ROWS.items() if v[1])}")
+        self.threshold_decodes()
+
+    def threshold_decodes(self) -> dict[str, DecodeConfig]:
+        """Row key -> the decode settings of its threshold row (``decode`` with the overrides)."""
+        out = {}
+        for key, over in self.threshold_rows.items():
+            if not isinstance(over, dict):
+                raise ValueError(f"threshold_rows.{key}: expected a mapping of decode keys, got {over!r}")
+            try:
+                cfg = build(DecodeConfig, {**dataclasses.asdict(self.decode), **over}, f"threshold_rows.{key}", source="")
+            except ParamsError as exc:
+                raise ValueError(str(exc).removeprefix(": ")) from exc
+            if not cfg.thresholded:
+                raise ValueError(f"threshold_rows.{key}: set min_score or min_score_rel")
+            out[key] = cfg
+        return out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,12 +100,23 @@ CI_KEYS = ("pct_open", "avg_score")
 # the paper's claims as paired differences (obstacle-map input vs depth input; the mask)
 CLAIMS = (("ours_gradient", "depth_baseline"), ("ours_gradient", "ours_no_mask"),
           ("ours_gradient", "ours_fixed_height"), ("ours_gradient", "reference"))
+THRESHOLD_SUFFIX = "_threshold"
+
+
+def threshold_claims(rows: Sequence[str]) -> list[tuple[str, str]]:
+    """Paired differences of the threshold rows: each against its fixed-K row, and ours against the
+    depth baseline when both have one."""
+    pairs = [(f"{k}{THRESHOLD_SUFFIX}", k) for k in rows]
+    if "ours_gradient" in rows and "depth_baseline" in rows:
+        pairs.append((f"ours_gradient{THRESHOLD_SUFFIX}", f"depth_baseline{THRESHOLD_SUFFIX}"))
+    return pairs
 
 
 def run(params: dict[str, Any], paths: EvalPaths = EvalPaths(), stage_name: str = "evaluate") -> dict[str, Scored]:
     """Score every row of :data:`ROWS` on ``paths.table`` and write every report of ``paths``."""
     stage = build(EvaluateStage, section(params, "evaluate"), "evaluate")
     seed = derived_seed(global_seed(params), "evaluate-bootstrap")
+    thresholds = stage.threshold_decodes()
     arrays = load_waypoint_arrays(paths.table)
     logits_cache: dict[str, np.ndarray] = {}
     scored: dict[str, Scored] = {}
@@ -92,11 +129,16 @@ def run(params: dict[str, Any], paths: EvalPaths = EvalPaths(), stage_name: str 
                                                              stage.batch_size, paths.panorama_root)
             logits = logits_cache[variant]
         scored[key] = score_logits(key, label, arrays, logits, mask_key, stage.decode, stage.bootstrap, seed)
+        if key in thresholds:
+            scored[key + THRESHOLD_SUFFIX] = score_logits(key + THRESHOLD_SUFFIX, f"{label}, threshold decoding", arrays,
+                                                          logits, mask_key, thresholds[key], stage.bootstrap, seed)
     diffs = paired_differences(scored, CLAIMS, arrays, stage.bootstrap, seed)
+    diffs.update(paired_differences(scored, threshold_claims(list(thresholds)), arrays, stage.bootstrap, seed, HEADLINE_KEYS))
     write_predictions(paths.predictions, [r for s in scored.values() for r in s.records])
     n = len(arrays["scene_id"])
     scenes = int(len(set(arrays["scene_id"].tolist())))
-    write_json(paths.metrics, {k: headline(s.metrics, CI_KEYS if k in CI_ROWS else ()) for k, s in scored.items()})
+    # DVC metrics: the paper's rows only (budget); threshold rows are in the detail report and the table
+    write_json(paths.metrics, {k: headline(s.metrics, CI_KEYS if k in CI_ROWS else ()) for k, s in scored.items() if k in ROWS})
     write_json(paths.detail, {
         "table": str(paths.table), "num_nodes": n, "num_scenes": scenes,
         "bootstrap": {**dataclasses.asdict(stage.bootstrap), "seed": seed,
@@ -104,6 +146,7 @@ def run(params: dict[str, Any], paths: EvalPaths = EvalPaths(), stage_name: str 
                                   "resampled with replacement (headline)",
                       "ci_node": "percentile CI, nodes resampled with replacement (ignores within-scene correlation)"},
         "rows": {k: s.metrics for k, s in scored.items()},
+        "threshold_decode": {k + THRESHOLD_SUFFIX: dataclasses.asdict(c) for k, c in thresholds.items()},
         "paired_differences": diffs,
         "published_table_iii": {"note": PUBLISHED_NOTE, "rows": PUBLISHED_TABLE_III},
     })
@@ -148,6 +191,7 @@ def _log_mlflow(scored: dict[str, Scored], diffs: dict, stage: EvaluateStage, pa
                          "dvc_exp_name": os.environ.get("DVC_EXP_NAME", "")})
         mlflow.log_params({f"decode.{k}": v for k, v in dataclasses.asdict(stage.decode).items()})
         mlflow.log_params({f"bootstrap.{k}": v for k, v in dataclasses.asdict(stage.bootstrap).items()})
+        mlflow.log_params({f"threshold_rows.{row}.{k}": v for row, over in stage.threshold_rows.items() for k, v in over.items()})
         for key, s in scored.items():
             m = s.metrics
             vals = {f"{key}/{k}": v for k, v in m.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}

@@ -1,0 +1,59 @@
+"""The evaluate stage's threshold-decoding rows: same logits, variable K, paired with fixed K;
+the CLI with the same threshold gives the same row; bad ``threshold_rows`` name the key."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.metrics.waypoint import HEADLINE_KEYS
+from pipeline.params import ParamsError, build
+from pipeline.predictions import read_predictions
+from pipeline.stages.evaluate import ROWS, EvalPaths, EvaluateStage, run
+from tests.test_evaluate_model import PARAMS, _cli, _same, make_table, workspace  # noqa: F401  (fixture)
+
+
+def test_threshold_rows_beside_fixed_k(workspace: Path) -> None:  # noqa: F811
+    table = make_table(workspace, "val_unseen", 18, seed=2)
+    params = {**PARAMS, "evaluate": {**PARAMS["evaluate"], "decode": {"k": 5, "include_first": True},
+                                     "threshold_rows": {"ours_gradient": {"min_score_rel": 0.95},
+                                                        "depth_baseline": {"min_score_rel": 0.9}}}}
+    paths = EvalPaths(table=table, metrics=Path("reports/t.json"), detail=Path("reports/t_detail.json"),
+                      table_md=Path("reports/t.md"), predictions=Path("data/predictions/t.parquet"), name="t")
+    run(params, paths, stage_name="evaluate_t")
+    detail = json.loads(paths.detail.read_text())
+    rows = detail["rows"]
+    assert {"ours_gradient_threshold", "depth_baseline_threshold"} <= set(rows)
+    fixed, thr = rows["ours_gradient"], rows["ours_gradient_threshold"]
+    assert fixed["num_waypoints"] == 5 * 18 and 18 <= thr["num_waypoints"] < 5 * 18  # at least k_min per node
+    # the threshold row keeps a prefix of the fixed-K picks at every node
+    recs = {(r.predictor, r.scene_id, r.node_id): r for r in read_predictions(paths.predictions)}
+    for (pred, scene, node), r in recs.items():
+        if pred == "ours_gradient_threshold":
+            base = recs[("ours_gradient", scene, node)].cells
+            assert 1 <= len(r.cells) <= 5 and np.array_equal(r.cells, base[: len(r.cells)])
+    diffs = detail["paired_differences"]
+    for pair in ("ours_gradient_threshold - ours_gradient", "depth_baseline_threshold - depth_baseline",
+                 "ours_gradient_threshold - depth_baseline_threshold"):
+        assert set(diffs[pair]) == set(HEADLINE_KEYS)
+    d = diffs["ours_gradient_threshold - ours_gradient"]["delta_abs"]
+    assert d["difference"] == pytest.approx(thr["delta_abs"] - fixed["delta_abs"])
+    assert detail["threshold_decode"]["ours_gradient_threshold"]["min_score_rel"] == 0.95
+    assert set(json.loads(paths.metrics.read_text())) == set(ROWS)  # DVC metrics: the paper's rows only
+    assert "| Ours: obstacle map (gradient) + mask, threshold decoding |" in paths.table_md.read_text()
+    # one command, same threshold: the same row
+    _same(_cli("--model", "models/obstacle_gradient/best.ckpt", "--table", str(table), "--min-score-rel", "0.95"), thr)
+
+
+def test_threshold_rows_validation() -> None:
+    ok = build(EvaluateStage, {"threshold_rows": {"ours_gradient": {"min_score": 1.0}}}, "evaluate")
+    assert ok.threshold_decodes()["ours_gradient"].min_score == 1.0
+    for bad, msg in (({"reference": {"min_score": 1.0}}, "not a trained row"),
+                     ({"ours_gradient": {"min_scor": 1.0}}, r"threshold_rows.ours_gradient: unknown key"),
+                     ({"ours_gradient": {"k_min": 2}}, "set min_score or min_score_rel"),
+                     ({"ours_gradient": 0.8}, "expected a mapping")):
+        with pytest.raises(ParamsError, match=msg):
+            build(EvaluateStage, {"threshold_rows": bad}, "evaluate")
