@@ -4,12 +4,14 @@ Generated over each scene's navigability model (default), or imported from MP3D
 connectivity files / DC-VLN graphs for real MP3D meshes. Also writes graph statistics beside
 DC-VLN's (same code): our headline numbers to reports/graph_stats.json (DVC metrics), the
 full report (per split, per scene, DC-VLN's reference) to reports/graph_stats_detail.json; and
-one top-down figure per scene.
+one top-down figure per scene. Scenes are independent (each has its own derived seed), so
+``graphs.workers`` processes build them in parallel with the same result.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Literal
 
@@ -37,7 +39,12 @@ class GraphsStage:
     import_dir: str = ""
     reference_dcvln_dir: str = "../shared/data/dcvln_graphs"
     figures: bool = True
+    workers: int = 1
     generate: dict = dataclasses.field(default_factory=dict)
+
+    def validate(self) -> None:
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
 
 
 def _import_graph(stage: GraphsStage, scene_id: str):
@@ -45,6 +52,24 @@ def _import_graph(stage: GraphsStage, scene_id: str):
     if stage.source == "mp3d_connectivity":
         return read_mp3d_connectivity(folder / f"{scene_id}_connectivity.json")
     return read_dcvln_graph(folder / f"{scene_id}.json")
+
+
+def scene_graph(stage: GraphsStage, gen_cfg: GraphConfig, seed: int, scene_id: str, split: str):
+    """One scene's graph, its navigable area (m^2) and (``stage.figures``) its top-down figure."""
+    nav = NavigabilityModel.load(nav_path(scene_id))
+    area = float(len(nav.navigable_points()) * nav.config.cell_size ** 2)
+    if stage.source == "generate":
+        graph = generate_graph(nav, gen_cfg, np.random.default_rng(derived_seed(seed, "graphs", scene_id)))
+    else:
+        graph = _import_graph(stage, scene_id)
+    if graph.num_nodes == 0:
+        raise InputError(f"scene {scene_id}: the graph has no nodes (navigable area {area:.1f} m^2)")
+    if stage.figures:
+        from pipeline.viz.topdown import plot_topdown
+
+        plot_topdown(nav, graph, FIGURES_DIR / f"{scene_id}.png",
+                     title=f"{scene_id} ({split}): {graph.num_nodes} nodes, {graph.num_edges} edges")
+    return graph, area
 
 
 def headline(stats: dict) -> dict:
@@ -65,25 +90,17 @@ def main() -> None:
     graphs_by_split: dict[str, dict] = {}
     areas: dict[str, float] = {}
     with timed("graphs") as t:
-        for split, split_entries in scenes_by_split(entries).items():
-            graphs = {}
-            for e in progress(split_entries, f"graphs {split}", len(split_entries)):
-                nav = NavigabilityModel.load(nav_path(e.scene_id))
-                areas[e.scene_id] = float(len(nav.navigable_points()) * nav.config.cell_size ** 2)
-                if stage.source == "generate":
-                    rng = np.random.default_rng(derived_seed(seed, "graphs", e.scene_id))
-                    graph = generate_graph(nav, gen_cfg, rng)
-                else:
-                    graph = _import_graph(stage, e.scene_id)
-                if graph.num_nodes == 0:
-                    raise InputError(f"scene {e.scene_id}: the graph has no nodes (navigable area {areas[e.scene_id]:.1f} m^2)")
-                graphs[e.scene_id] = graph
-                if stage.figures:
-                    from pipeline.viz.topdown import plot_topdown
-
-                    plot_topdown(nav, graph, FIGURES_DIR / f"{e.scene_id}.png",
-                                 title=f"{e.scene_id} ({split}): {graph.num_nodes} nodes, {graph.num_edges} edges")
-            graphs_by_split[split] = graphs
+        jobs = [(split, e.scene_id) for split, es in scenes_by_split(entries).items() for e in es]
+        args = [(stage, gen_cfg, seed, sid, split) for split, sid in jobs]
+        if stage.workers == 1 or len(jobs) <= 1:
+            results = [scene_graph(*a) for a in progress(args, "graphs", len(args))]
+        else:
+            with ProcessPoolExecutor(max_workers=min(stage.workers, len(jobs))) as pool:
+                futures = [pool.submit(scene_graph, *a) for a in args]
+                results = [f.result() for f in progress(futures, "graphs", len(futures))]
+        for (split, sid), (graph, area) in zip(jobs, results):
+            graphs_by_split.setdefault(split, {})[sid] = graph
+            areas[sid] = area
         with atomic_path(GRAPHS_DIR) as tmp:
             tmp.mkdir(parents=True)
             for split, graphs in graphs_by_split.items():
