@@ -83,6 +83,7 @@ render:
     rgb: true               # false: no RGB at all
 
 obstacle_maps:
+  workers: 2                 # scenes in parallel processes (stage only: not a map setting)
   gradient_threshold: 0.8    # rise per metre of run (0.2 m = max_climb over one 0.25 m cell)
   confirm_cells: 2           # a steep first cell after the blind zone is climbed when the next
   confirm_slope: 0.4         #   2 cells keep rising >= 0.4 m/m like stairs (benchmarks/bench_obstacle_rules.py)

@@ -236,14 +236,14 @@ def metadata_from_params(params: dict[str, Any], variant: str = "", checkpoint: 
                          source: str = "params.yaml") -> dict[str, Any]:
     """Sidecar contents from a params mapping: ``evaluate.decode``, ``obstacle_maps``, ``embodiment``."""
     from pipeline.model.decoding import DecodeConfig  # noqa: PLC0415
-    from pipeline.obstacle_map import ObstacleConfig  # noqa: PLC0415
+    from pipeline.obstacle_map import obstacle_config  # noqa: PLC0415
     from pipeline.params import ParamsError, build, embodiment, section  # noqa: PLC0415
 
     evaluate = section(params, "evaluate", source)
     if "decode" not in evaluate:
         raise ParamsError(f"{source}: missing key evaluate.decode")
     decode = build(DecodeConfig, evaluate["decode"], "evaluate.decode", source)
-    obstacle = build(ObstacleConfig, section(params, "obstacle_maps", source), "obstacle_maps", source)
+    obstacle = obstacle_config(params, source)
     body = embodiment(params, source)
     camera = {"camera_height": body.camera_height, "hfov": body.hfov,
               "depth_width": body.depth_width, "depth_height": body.depth_height}

@@ -126,6 +126,19 @@ class PixelGeometry:
 _GEOMETRY_CACHE: dict[tuple, PixelGeometry] = {}
 
 
+# Keys of params.yaml's ``obstacle_maps`` section that run the stage rather than define the maps.
+STAGE_ONLY_KEYS = ("workers",)
+
+
+def obstacle_config(params: dict, source: str = "params.yaml") -> ObstacleConfig:
+    """The :class:`ObstacleConfig` of a params mapping's ``obstacle_maps`` section (stage-only keys
+    such as ``workers`` left out): the one reader for every consumer (stage, export sidecar, navigator)."""
+    from pipeline.params import build, section  # noqa: PLC0415
+
+    values = {k: v for k, v in section(params, "obstacle_maps", source).items() if k not in STAGE_ONLY_KEYS}
+    return build(ObstacleConfig, values, "obstacle_maps", source)
+
+
 def pixel_geometry(intrinsics: np.ndarray, height: int, width: int, stride: int = 1) -> PixelGeometry:
     """Cached :class:`PixelGeometry` for depth views of ``height x width`` pixels."""
     k = np.asarray(intrinsics, np.float64)

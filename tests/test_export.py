@@ -229,13 +229,13 @@ def _evaluate_decode(params: dict):
 def realistic_maps() -> np.ndarray:
     """Gradient obstacle maps rendered in a small procedural house with params' obstacle settings,
     plus a map blocked from column 4 everywhere and the staircase map."""
-    from pipeline.obstacle_map import ObstacleConfig, obstacle_maps
+    from pipeline.obstacle_map import obstacle_config, obstacle_maps
     from pipeline.params import build, section
     from pipeline.render import PanoramaRenderer, RenderConfig
     from pipeline.scenes.procedural import HouseConfig, generate_house
     from tests.test_render import small_embodiment
 
-    cfg = build(ObstacleConfig, section(_params(), "obstacle_maps"), "obstacle_maps")
+    cfg = obstacle_config(_params())
     mesh, meta = generate_house(3, HouseConfig(area_range=(40, 60), rooms_range=(3, 4), max_levels=1))
     body = small_embodiment(size=64)
     renderer = PanoramaRenderer(mesh, body, RenderConfig(rgb=False, nthreads=1))
@@ -278,7 +278,7 @@ def test_api_decodes_the_same_cells_as_evaluate(exported_with_params, realistic_
 def test_sidecar_records_the_settings_and_arguments_override(exported_with_params) -> None:
     from pipeline.export import read_metadata
     from pipeline.model.decoding import DecodeConfig
-    from pipeline.obstacle_map import ObstacleConfig
+    from pipeline.obstacle_map import obstacle_config
     from pipeline.params import build, embodiment, section
 
     params = _params()
@@ -289,7 +289,7 @@ def test_sidecar_records_the_settings_and_arguments_override(exported_with_param
     assert {meta["files"]["pt2"], meta["files"]["onnx"]} == {Path(metrics["pt2_path"]).name, Path(metrics["onnx_path"]).name}
     pred = WaypointPredictor(metrics["pt2_path"])
     assert pred.decode_config == _evaluate_decode(params)
-    assert pred.obstacle_config == build(ObstacleConfig, section(params, "obstacle_maps"), "obstacle_maps")
+    assert pred.obstacle_config == obstacle_config(params)
     body = embodiment(params)
     assert (pred.camera_height, pred.hfov) == (body.camera_height, body.hfov)
     # explicit arguments still win

@@ -228,9 +228,9 @@ def main() -> None:
 
     from pipeline.model.decoding import DecodeConfig
     from pipeline.nav.waypoint_sources import make_waypoint_source
-    from pipeline.obstacle_map import ObstacleConfig
+    from pipeline.obstacle_map import obstacle_config
 
-    obstacle_cfg = build(ObstacleConfig, section(params, "obstacle_maps"), "obstacle_maps")
+    obstacle_cfg = obstacle_config(params)
     decode_cfg = build(DecodeConfig, section(params, "evaluate").get("decode", {}), "evaluate.decode")
     source = make_waypoint_source(source_cfg, body, obstacle_cfg, decode_cfg)
     policy = make_policy(cfg, switches, nav_cfg.max_decisions, CACHE_DIR)
