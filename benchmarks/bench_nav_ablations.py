@@ -31,8 +31,10 @@ SPL and nDTW with a verdict on ``full``'s setting: ``helps`` (CI above 0), ``hur
 of ``reports/nav_reference.json``.
 
 Usage: ``python -m benchmarks.bench_nav_ablations [--variants full no_visit_info ...]
-[--max-episodes N] [--jobs 2] [--set nav.max_decisions=10] [--fresh]``. Expect the ``nav_eval``
-stage's time per variant (plus ~30 s of start-up each) times the variants, divided by ``--jobs``.
+[--max-episodes N] [--jobs 2] [--split train] [--set nav.max_decisions=10] [--fresh]``.
+``--split train`` runs the generated train episodes (develop a policy there; measure val_unseen for
+the reported numbers). Expect the ``nav_eval`` stage's time per variant (plus ~30 s of start-up
+each) times the variants, divided by ``--jobs``.
 """
 
 from __future__ import annotations
@@ -443,6 +445,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--max-episodes", type=int, default=None, help="nav.max_episodes for every variant "
                     "(default: params.yaml's; 0 = all)")
     ap.add_argument("--jobs", type=int, default=2, help="variants at a time (default 2: the machine has 2 cores)")
+    ap.add_argument("--split", default=None, help="nav.split for every variant: which generated episodes "
+                    "(train | val_unseen; default: params.yaml's); the same as --set nav.split=SPLIT")
     ap.add_argument("--set", dest="extra", action="append", default=[], metavar="KEY=VALUE",
                     help="params override for every variant, e.g. nav.max_decisions=10 (repeatable)")
     ap.add_argument("--root", type=Path, default=REPO, help="source workspace: params.yaml, data/, models/, reports/")
@@ -453,8 +457,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--mlflow-uri", default="", help="MLflow store for the variants' runs "
                     "(default: one sqlite store per work folder)")
     a = ap.parse_args(argv)
+    extra = _parse_set(a.extra)
+    if a.split:
+        extra["nav.split"] = a.split
     report = run(a.variants, a.root, a.work, a.out, a.md or a.out.with_suffix(".md"), a.max_episodes, a.jobs,
-                 _parse_set(a.extra), a.fresh, a.mlflow_uri, list(sys.argv[1:] if argv is None else argv))
+                 extra, a.fresh, a.mlflow_uri, list(sys.argv[1:] if argv is None else argv))
     failed = [v for v, e in report["variants"].items() if e.get("status") != "ok"]
     if failed:
         print(f"failed variants: {failed} (see their stage.log)", file=sys.stderr)

@@ -25,24 +25,41 @@ sub-goal and bias the first decision after the previous one is met (and the firs
 
 **Decision** at each step (:meth:`GroundedPolicy.decide`):
 
-1. Update progress: the current node's room (``state.current_room``) and the objects its view
-   showed when it was an option (remembered, as the History images show it) satisfy sub-goals in
-   order; soft sub-goals are skipped when the next hard one is met.
-2. STOP when every sub-goal is met (the final landmark/room is reached) or at the last allowed
-   decision (``max_decisions``). A stop object is reached when the current node's view showed it
-   and no option ahead (within 60 deg) still shows it (labels see along a bearing, so the agent
-   approaches until it is beside the object); a stop room after one more step into it when an
-   option ahead stays in the room.
-3. Score each current option: how well its oracle room/labels match the next sub-goals
+1. Observe: remember what each option's view showed (labels and room, united over sightings, as
+   the History / Supplementary images show them) and the room stood in. A move that did not
+   arrive (the navigator moved an unvisited target to where the walk ended, or the agent is still
+   at the node it left) marks the chosen place **blocked**: options within ``blocked_radius`` of a
+   blocked place score ``-w_blocked`` (waypoints behind a wall are predicted again from the new
+   position; without this the agent walks into the same wall until the budget ends).
+2. Update progress: the current node's room (``state.current_room``) and the objects its view
+   showed satisfy sub-goals in order; soft sub-goals are skipped when the next hard one is met.
+3. STOP when every sub-goal is met (the final landmark/room is reached), by the **final-landmark
+   shortcut** -- the stop landmark (in the final room: the stop clause's room, else the last room
+   sub-goal's) is here and the unmet rest of the plan is consistent with standing here (no unmet
+   stairs, no unmet exit of this room; objects passed / distances only once the final room was
+   entered from another one), so sub-goals the labels missed on the way do not keep the agent
+   walking -- or at the last allowed decision (``max_decisions``). A stop object is reached when
+   the current node's view showed it and no reachable option ahead (within 60 deg) still shows it
+   (labels see along a bearing, so the agent approaches until it is beside the object); a stop
+   room after one more step into it when an option ahead stays in the room.
+4. Score each current option: how well its oracle room/labels match the next sub-goals
    (3 / 1.5 / 0.75 for the next three; weakly also a room's typical objects for a room word,
-   and the typical room of an object word), the active turn word, a small forward-continuation bias and, **only with VisitInfo
-   on**, +2 for unvisited / -2 for visited options (with VisitInfo off the prompt does not say
-   which options are visited, so neither the flag nor the trajectory is used).
-4. **Only with TopoGraph on** may it choose a node that is not a current option (the prompt's
-   other allowed targets: Supplementary / visited TopoGraph places): when no option shows any
-   upcoming sub-goal, a remembered node that does (backtracking to it), else -- with VisitInfo
-   on and every option visited -- the nearest unvisited node over the graph. Without TopoGraph it
-   only chooses among the current options.
+   and the typical room of an object word); **room search** while the next sub-goal lies in
+   another room and the option is not in it: ``w_door`` when its view shows a doorway
+   (``door_frame`` / ``door``); the active turn word; a small forward-continuation bias; the
+   blocked penalty; and, **only with VisitInfo on**, +2 for
+   unvisited / -2 for visited options (with VisitInfo off the prompt does not say which options
+   are visited, so neither the flag nor the trajectory is used, and visited options are
+   indistinguishable from new ones).
+5. **Only with TopoGraph on** may it plan to a node that is not a current option: the prompt's
+   Supplementary places (seen, never visited) that are reachable over the graph, not blocked and
+   not chosen before (:meth:`GroundedPolicy.remote_candidates`), scored like an option's landmark
+   and room-search terms (+2 unvisited with VisitInfo on) minus ``w_remote_distance`` per metre of
+   graph path. It backtracks there (one decision, several legs) when no current option shows an
+   upcoming sub-goal and a Supplementary place does and outscores the best option, or -- a dead
+   end, known only with VisitInfo on: every option visited or blocked -- to the best frontier
+   place. Without TopoGraph it cannot judge a far place's route, so it only chooses among the
+   current options (the Supplementary places stay in the prompt but are not planned to).
 
 Ties break by option order, so the policy is deterministic. Per-episode memory (progress, what
 each node's view showed) is keyed by the episode's ``TopoGraph`` object, so one policy may serve
@@ -237,16 +254,24 @@ def parse_instruction(instruction: str) -> list[SubGoal]:
     return goals
 
 
+#: labels that show a doorway in an option's view (the way out of a room)
+DOOR_LABELS = frozenset({"door_frame", "door"})
+
+
 @dataclasses.dataclass(frozen=True)
 class GroundedConfig:
-    """Weights of the grounded heuristic (dimensionless scores) and its budget."""
+    """Weights of the grounded heuristic (dimensionless scores), distances (metres), budget."""
 
     w_next: float = 3.0  # option shows the next sub-goal
     w_later: float = 1.5  # ... the one after it (halved again for the third)
     w_room_objects: float = 0.4  # room sub-goal: the view shows the room's typical objects
+    w_door: float = 1.0  # the next sub-goal is in another room and the option's view shows a doorway
     w_turn: float = 1.0  # option in the direction of the active turn word
     w_forward: float = 0.2  # continuation: cos(relative angle)
     w_unvisited: float = 2.0  # VisitInfo on only: +unvisited / -visited
+    w_blocked: float = 4.0  # penalty: the option lies where an earlier move was blocked
+    blocked_radius: float = 1.0  # m (horizontal): an option this close to a blocked target is blocked
+    arrive_tolerance: float = 0.4  # m: ending farther than this from the chosen node = the move was blocked
     w_remote_distance: float = 0.3  # per metre of graph path to a non-option target
     stairs_rise: float = 0.15  # metres: an option this much higher/lower is up/down
     max_decisions: int = 15  # STOP at the last decision the navigator allows
@@ -259,11 +284,15 @@ class _Memory:
     node_labels: dict[int, set[str]] = dataclasses.field(default_factory=dict)
     node_room: dict[int, str | None] = dataclasses.field(default_factory=dict)
     rooms_since: list[str | None] = dataclasses.field(default_factory=list)  # rooms seen since the last progress
+    rooms_all: list[str | None] = dataclasses.field(default_factory=list)  # every room stood in, in order
     origin: np.ndarray | None = None  # position where the current sub-goal began
     walked: float = 0.0  # metres walked since (straight node-to-node)
     last_node: int | None = None
     progress_step: int = 0  # decision step of the last progress (turn words apply there)
     final_room_steps: int = 0  # decisions made inside the room the stop clause names
+    last_target: tuple[int, np.ndarray] | None = None  # the node chosen last and its position then
+    blocked: list[np.ndarray] = dataclasses.field(default_factory=list)  # positions of targets not reached
+    remote_tried: set[int] = dataclasses.field(default_factory=set)  # non-option targets already chosen
 
 
 def _wrap(a: float) -> float:
@@ -296,16 +325,32 @@ class GroundedPolicy:
 
     def _observe(self, mem: _Memory, state: "NavigatorState") -> None:
         for o in state.options:  # what each view shows (the option images / History / Supplementary)
-            mem.node_labels.setdefault(o.node_id, set(o.labels or []))
-            mem.node_room.setdefault(o.node_id, o.room)
+            mem.node_labels.setdefault(o.node_id, set()).update(o.labels or [])
+            if o.node_id not in mem.node_room or mem.node_room[o.node_id] is None:
+                mem.node_room[o.node_id] = o.room
         mem.node_room[state.current] = state.current_room
+        here = np.asarray(state.graph.position(state.current), np.float64)
+        if mem.last_target is not None:  # did the last move arrive? (the History image shows where we are)
+            target, where = mem.last_target
+            # blocked: the target was moved to where the walk ended (an unvisited target), or the agent is
+            # still at the node it left (a visited target: the navigator keeps the last node reached)
+            moved_short = target == state.current and float(np.linalg.norm(here - where)) > self.config.arrive_tolerance
+            if moved_short or (target != state.current and state.current == mem.last_node):
+                mem.blocked.append(where)
+            mem.last_target = None
         if mem.last_node is not None and mem.last_node != state.current:
-            a, b = state.graph.position(mem.last_node), state.graph.position(state.current)
-            mem.walked += float(np.linalg.norm(np.asarray(b) - np.asarray(a)))
+            a = state.graph.position(mem.last_node)
+            mem.walked += float(np.linalg.norm(here - np.asarray(a)))
         mem.last_node = state.current
         mem.rooms_since.append(state.current_room)
+        mem.rooms_all.append(state.current_room)
         if state.current_room is not None and state.current_room == mem.goals[-1].room:
             mem.final_room_steps += 1
+
+    def _blocked(self, mem: _Memory, state: "NavigatorState", nid: int) -> bool:
+        """Node ``nid`` lies within ``blocked_radius`` (horizontal) of a target an earlier move did not reach."""
+        p = np.asarray(state.graph.position(nid), np.float64)
+        return any(float(np.hypot(*(p - b)[[0, 2]])) < self.config.blocked_radius for b in mem.blocked)
 
     # ------------------------------------------------------------------ sub-goal tests
     def _met(self, goal: SubGoal, mem: _Memory, state: "NavigatorState") -> bool:
@@ -333,19 +378,52 @@ class GroundedPolicy:
                     return False
                 # a node's labels show what lies at or beyond it along its bearing: keep approaching
                 # while an option ahead still shows the object
-                return not self._ahead(state, lambda o: goal.target in (o.labels or []))
+                return not self._ahead(mem, state, lambda o: goal.target in (o.labels or []))
             if goal.room is not None:
                 if room != goal.room:
                     return False
                 # one step deeper into the room when an option ahead stays in it
-                return mem.final_room_steps >= 2 or not self._ahead(state, lambda o: o.room == goal.room)
+                return mem.final_room_steps >= 2 or not self._ahead(mem, state, lambda o: o.room == goal.room)
             return True  # a bare stop / stairs end: met once the sub-goals before it are
         return False
 
-    def _ahead(self, state: "NavigatorState", pred: Any) -> bool:
-        """Some option within +-60 deg of the heading (unvisited, when VisitInfo is on) satisfies ``pred``."""
+    def _ahead(self, mem: _Memory, state: "NavigatorState", pred: Any) -> bool:
+        """Some reachable option within +-60 deg of the heading (unvisited, when VisitInfo is on) satisfies ``pred``."""
         return any(abs(_wrap(float(o.relative_angle))) <= math.pi / 3 and pred(o)
-                   and not (self.switches.visit_info and o.visited) for o in state.options)
+                   and not (self.switches.visit_info and o.visited) and not self._blocked(mem, state, o.node_id)
+                   for o in state.options)
+
+    def _final_room(self, mem: _Memory) -> str | None:
+        """The room the episode ends in: the stop clause's room, else the last room sub-goal's."""
+        stop = mem.goals[-1]
+        if stop.room is not None:
+            return stop.room
+        rooms = [g.target for g in mem.goals[:-1] if g.kind == "room"]
+        return rooms[-1] if rooms else None
+
+    def _final_reached(self, mem: _Memory, state: "NavigatorState") -> bool:
+        """Final-landmark shortcut: the stop landmark (and room) is here and the unmet rest of the plan is
+        consistent with standing here, so the sub-goals not recognised on the way are taken as passed.
+
+        Needs a named stop (object or room). Consistent: no unmet stairs, no unmet exit of the room we
+        stand in; soft sub-goals (objects passed, distances) only when the final room is known and was
+        entered (we stand in it and stood elsewhere before).
+        """
+        stop = mem.goals[-1]
+        if stop.target is None and stop.room is None:
+            return False
+        final_room = self._final_room(mem)
+        room = state.current_room
+        if final_room is not None and room != final_room:
+            return False
+        rest = mem.goals[mem.k:-1]
+        if any(g.kind == "stairs" or (g.kind == "exit" and g.target == room) for g in rest):
+            return False
+        if any(g.soft for g in rest):
+            entered = final_room is not None and any(r not in (None, final_room) for r in mem.rooms_all)
+            if not entered:
+                return False
+        return self._met(stop, mem, state)
 
     def _advance(self, mem: _Memory, state: "NavigatorState") -> None:
         moved = False
@@ -401,10 +479,29 @@ class GroundedPolicy:
         weights = (self.config.w_next, self.config.w_later, self.config.w_later / 2)
         return sum(w * self._match(g, nid, mem, state) for w, g in zip(weights, mem.goals[mem.k:]))
 
+    def _needs_other_room(self, goal: SubGoal, state: "NavigatorState") -> bool:
+        """The sub-goal lies in another room than the one we stand in (exit it / reach a named room)."""
+        room = state.current_room
+        if goal.kind == "exit":
+            return room is None or room == goal.target
+        if goal.kind == "room":
+            return room != goal.target or goal.other
+        if goal.kind == "stop" and goal.room is not None:
+            return room != goal.room
+        return False
+
+    def _door_score(self, nid: int, goal: SubGoal, mem: _Memory, state: "NavigatorState") -> float:
+        """Room search: ``w_door`` when the sub-goal needs another room, node ``nid`` is not in it and its
+        view shows a doorway (the way out of the room we stand in)."""
+        if not self._needs_other_room(goal, state) or self._match(goal, nid, mem, state) >= 1.0:
+            return 0.0
+        return self.config.w_door if mem.node_labels.get(nid, set()) & DOOR_LABELS else 0.0
+
     def _option_score(self, o: Any, mem: _Memory, state: "NavigatorState") -> float:
         c = self.config
         s = self._landmark_score(o.node_id, mem, state)
         goal = mem.goals[mem.k]
+        s += self._door_score(o.node_id, goal, mem, state)
         rel = _wrap(float(o.relative_angle))
         if goal.turn and (mem.progress_step == state.step):
             s += c.w_turn * max(0.0, math.cos(rel - TURN_ANGLES[goal.turn]))
@@ -413,7 +510,18 @@ class GroundedPolicy:
         s += c.w_forward * math.cos(rel)
         if self.switches.visit_info:
             s += c.w_unvisited * (-1.0 if o.visited else 1.0)
+        if self._blocked(mem, state, o.node_id):
+            s -= c.w_blocked
         return s
+
+    def _remote_score(self, nid: int, mem: _Memory, state: "NavigatorState") -> tuple[float, float]:
+        """(score, landmark score) of a Supplementary place reached over the graph (TopoGraph on only)."""
+        c = self.config
+        lm = self._landmark_score(nid, mem, state)
+        s = lm + self._door_score(nid, mem.goals[mem.k], mem, state) - c.w_remote_distance * self._path_length(state, nid)
+        if self.switches.visit_info:
+            s += c.w_unvisited  # a Supplementary place is unvisited by definition
+        return s, lm
 
     def _path_length(self, state: "NavigatorState", nid: int) -> float:
         path = state.graph.path(state.current, nid)
@@ -422,49 +530,64 @@ class GroundedPolicy:
         pos = np.stack([state.graph.position(i) for i in path])
         return float(np.linalg.norm(np.diff(pos, axis=0), axis=1).sum())
 
+    def remote_candidates(self, state: "NavigatorState", mem: _Memory | None = None) -> list[int]:
+        """Non-option targets the policy may plan to (TopoGraph on only): the prompt's Supplementary places
+        (seen, unvisited) that are allowed, reachable over the graph, not blocked and not chosen before."""
+        if not self.switches.topo_graph:
+            return []
+        mem = mem or self._mem(state)
+        option_ids = [o.node_id for o in state.options]
+        allowed = set(state.targets) if getattr(state, "targets", None) else set()
+        supp = state.graph.supplementary_ids(state.current, option_ids)
+        return [n for n in supp if n in allowed and n not in mem.remote_tried and not self._blocked(mem, state, n)
+                and math.isfinite(self._path_length(state, n))]
+
     # ------------------------------------------------------------------ Policy
     def decide(self, state: "NavigatorState", prompt: "Prompt | None" = None) -> Decision:
-        """Next node id (an option, or with TopoGraph on any allowed target) or ``"stop"``."""
+        """Next node id (an option, or with TopoGraph on a Supplementary place) or ``"stop"``."""
         mem = self._mem(state)
         self._observe(mem, state)
         self._advance(mem, state)
         goal = mem.goals[mem.k]
         if mem.k == len(mem.goals) - 1 and self._met(goal, mem, state):
             return self._decision("stop", f"all {len(mem.goals) - 1} sub-goals met and the stop target is here")
+        if self._final_reached(mem, state):
+            return self._decision("stop", f"final landmark reached at sub-goal {mem.k}/{len(mem.goals) - 1}; "
+                                          f"the rest of the plan is consistent with here")
         if state.step >= self.config.max_decisions - 1:
             return self._decision("stop", "last allowed decision")
         options = list(state.options)
         best_option, best_score, best_lm = None, -math.inf, 0.0
+        dead_end = True  # every option visited (VisitInfo on) or blocked
         for o in options:
             sc = self._option_score(o, mem, state)
             if sc > best_score:
                 best_option, best_score = o, sc
-            best_lm = max(best_lm, self._landmark_score(o.node_id, mem, state))
-        allowed = list(state.targets) if getattr(state, "targets", None) else [o.node_id for o in options]
-        option_ids = {o.node_id for o in options}
-        remote = [n for n in allowed if n not in option_ids and n != state.current] if self.switches.topo_graph else []
-        if remote and best_lm <= 0.0:
-            # the next landmark is nowhere in view: backtrack to a remembered place that shows it
-            scored = []
-            for n in remote:
-                lm = self._landmark_score(n, mem, state)
-                if lm > 0:
-                    scored.append((lm - self.config.w_remote_distance * self._path_length(state, n), n))
-            if scored:
-                sc, n = max(scored, key=lambda t: t[0])
-                if sc > 0:
-                    return self._decision(n, f"sub-goal {mem.k} ({goal.kind} {goal.target}) not in view; backtrack to {n}")
-            if self.switches.visit_info and (not options or all(o.visited for o in options)):
-                unvisited = [(self._path_length(state, n), n) for n in remote if not state.graph.nodes[n].visited]
-                unvisited = [t for t in unvisited if math.isfinite(t[0])]
-                if unvisited:
-                    n = min(unvisited)[1]
-                    return self._decision(n, f"all options visited; explore the nearest unvisited place {n}")
+            blocked = self._blocked(mem, state, o.node_id)
+            if not blocked:
+                best_lm = max(best_lm, self._landmark_score(o.node_id, mem, state))
+            if not blocked and not (self.switches.visit_info and o.visited):
+                dead_end = False
+        remote = self.remote_candidates(state, mem)
+        if remote and (best_lm <= 0.0 or dead_end):
+            # the next landmark is nowhere in view (or nothing new is adjacent): plan over the graph to the
+            # best Supplementary place -- one that shows an upcoming sub-goal, else the nearest frontier
+            scored = [(*self._remote_score(n, mem, state), n) for n in remote]
+            sc, lm, n = max(scored, key=lambda t: (t[0], -t[2]))
+            if (lm > 0.0 and sc > best_score) or (dead_end and (best_option is None or sc > best_score)):
+                mem.remote_tried.add(n)
+                return self._go(mem, state, n, f"sub-goal {mem.k} ({goal.kind} {goal.target}) "
+                                f"{'not in view' if not dead_end else 'dead end'}; plan over the graph to {n} "
+                                f"(score {sc:.2f})")
         if best_option is None:
             return self._decision("stop", "no option to choose")
-        return self._decision(int(best_option.node_id),
-                              f"sub-goal {mem.k}/{len(mem.goals) - 1} ({goal.kind} {goal.target or ''}); "
-                              f"best option {best_option.node_id} score {best_score:.2f}")
+        return self._go(mem, state, int(best_option.node_id),
+                        f"sub-goal {mem.k}/{len(mem.goals) - 1} ({goal.kind} {goal.target or ''}); "
+                        f"best option {best_option.node_id} score {best_score:.2f}")
+
+    def _go(self, mem: _Memory, state: "NavigatorState", nid: int, thought: str) -> Decision:
+        mem.last_target = (int(nid), np.asarray(state.graph.position(nid), np.float64).copy())
+        return self._decision(int(nid), thought)
 
     @staticmethod
     def _decision(action: int | str, thought: str) -> Decision:
