@@ -185,6 +185,7 @@ stages:
       - pipeline/conventions.py
       - pipeline/io.py
       - pipeline/params.py
+      - pipeline/decode_threshold.py
       - data/waypoints
       - data/panoramas
       - models/obstacle_gradient/best.ckpt
@@ -265,7 +266,9 @@ stages:
       - pipeline/conventions.py
       - pipeline/io.py
       - pipeline/params.py
+      - pipeline/decode_threshold.py
       - data/holdout
+      - reports/waypoint_metrics_detail.json   # the thresholds evaluate chose on train (evaluate.threshold_rows: choose)
       - models/obstacle_gradient/best.ckpt
       - models/obstacle_height/best.ckpt
       - models/depth/best.ckpt

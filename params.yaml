@@ -141,9 +141,9 @@ evaluate:
   batch_size: 64
   decode: {k: 5, nms_rows: 5, nms_cols: 7, include_first: true, min_score: null, min_score_rel: 0.0, k_min: 1}   # fixed K = 5 (the paper's); min_score (logit, heatmap units) / min_score_rel (x first pick) make k a cap
   bootstrap: {n_boot: 2000, level: 0.95, min_scenes: 5, block_m: 8.0}   # CIs resampling scenes (8 m blocks below 5 scenes) and nodes
-  threshold_rows:             # extra "…, threshold decoding" rows: decode overrides chosen on TRAIN (lowest train |Δ|, benchmarks/bench_decoding_threshold.py)
-    ours_gradient: {min_score_rel: 0.8}
-    depth_baseline: {min_score: 1.25}
+  threshold_rows:             # extra "…, threshold decoding" rows: {choose: train} = the min_score / min_score_rel with the lowest
+    ours_gradient: {choose: train}    #   TRAIN |Δ| (pipeline/decode_threshold.py; on the models of 3f9064c: rel 0.8 / abs 1.25),
+    depth_baseline: {choose: train}   #   or fixed decode overrides, e.g. {min_score_rel: 0.8}
 
 holdout:                    # real meshes no predictor trains on: stages holdout_data -> evaluate_holdout
   dir: ../shared/data/meshes  # any folder of .glb/.gltf/.ply/.obj (MP3D/HM3D .glb: up_axis y)

@@ -7,9 +7,10 @@ mask), as the ``evaluate`` stage decodes them:
 1. **Choose on train only.** Logits of ``models/<variant>/best.ckpt`` on
    ``data/waypoints/train.parquet``; sweep the absolute threshold ``min_score`` (heatmap units of
    the peak-10 target) and the relative one ``min_score_rel`` (fraction of the node's first
-   pick's logit), ``k`` = 5 as the cap, ``k_min`` = 1. Rule: the setting with the lowest train
-   |Δ| (mean |#pred − #GT|: the threshold exists to get the count right; Avg_Score alone would
-   pick K = 1). val_unseen and the held-out table are never looked at while choosing.
+   pick's logit), ``k`` = 5 as the cap, ``k_min`` = 1. Rule (:mod:`pipeline.decode_threshold`, the
+   same code as the evaluate stage's ``threshold_rows: {choose: train}``): the setting with the
+   lowest train |Δ| (mean |#pred − #GT|: the threshold exists to get the count right; Avg_Score
+   alone would pick K = 1). val_unseen and the held-out table are never looked at while choosing.
 2. **Score** fixed K and the chosen threshold on val_unseen and on the held-out hospital with the
    evaluate stage's code (:func:`pipeline.evaluate_model.score_logits`: metrics, scene / block
    bootstrap CIs) and paired differences threshold − fixed K and ours − depth
@@ -31,11 +32,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 
 from pipeline.evaluate_model import checkpoint_logits, paired_differences, score_logits
 from pipeline.io import write_json
-from pipeline.metrics.waypoint import HEADLINE_KEYS, NodeContributions, node_contributions, waypoint_metrics
+from pipeline.decode_threshold import choose, chosen_config, prefix_sweep
+from pipeline.metrics.waypoint import HEADLINE_KEYS, waypoint_metrics
 from pipeline.model.decoding import DecodeConfig
 from pipeline.predictions import predictions_from_logits
 from pipeline.stages.common import derived_seed, global_seed, stage_params
@@ -53,42 +54,6 @@ TABLES = {  # name -> (table, panorama root)
     "val_unseen": (Path("data/waypoints/val_unseen.parquet"), Path(".")),
     "holdout": (Path("data/holdout/data/waypoints/holdout.parquet"), Path("data/holdout")),
 }
-ABS_GRID = np.round(np.arange(0.0, 4.01, 0.05), 2)
-REL_GRID = np.round(np.arange(0.05, 1.001, 0.025), 3)
-
-
-def prefix_sweep(arrays: dict[str, Any], logits: np.ndarray, mask_key: str | None, base: DecodeConfig) -> list[dict]:
-    """Train metrics of every threshold setting (both kinds), from one fixed-K decode.
-
-    A threshold keeps a prefix of the fixed-K picks (picks come in non-increasing logit order and
-    a rejected pick suppresses nothing; ``tests/test_decoding_threshold.py``), so each node's
-    metrics for its first 1..k picks are computed once and every setting selects per node.
-    """
-    recs = predictions_from_logits("fixed", arrays, logits, mask_key, base)
-    cells = [r.cells for r in recs]
-    n, k = len(cells), base.k
-    pick = np.full((n, k), -np.inf)
-    for i, c in enumerate(cells):
-        pick[i, : len(c)] = logits[i, c[:, 0], c[:, 1]]
-    per_len = [node_contributions([c[:length] for c in cells], arrays) for length in range(1, k + 1)]
-    counts = np.array([len(c) for c in cells])
-    out = []
-    for kind, grid in (("min_score", ABS_GRID), ("min_score_rel", REL_GRID)):
-        for t in grid:
-            thr = np.full(n, t) if kind == "min_score" else t * pick[:, 0]
-            keep = np.minimum(np.maximum(base.k_min, (pick >= thr[:, None]).sum(axis=1)), np.maximum(counts, 1))
-            sel = NodeContributions({key: np.stack([c.num[key] for c in per_len])[keep - 1, np.arange(n)] for key in HEADLINE_KEYS},
-                                    {key: np.stack([c.den[key] for c in per_len])[keep - 1, np.arange(n)] for key in HEADLINE_KEYS})
-            out.append({"kind": kind, "value": float(t), **{key: sel.metric(key) for key in HEADLINE_KEYS},
-                        "mean_count": float(np.minimum(keep, counts).mean())})
-    return out
-
-
-def choose(rows: list[dict]) -> dict:
-    """The sweep row with the lowest train |Δ| (first in grid order on exact ties)."""
-    return min(rows, key=lambda r: r["delta_abs"])
-
-
 def _summary(m: dict) -> dict:
     return {k: {"value": m[k], "low": m["ci_cluster"][k]["low"], "high": m["ci_cluster"][k]["high"]} for k in HEADLINE_KEYS} | {
         "mean_count": m["num_waypoints"] / max(m["num_nodes"], 1), "num_nodes": m["num_nodes"],
@@ -121,7 +86,7 @@ def main() -> None:
         best_of = {kind: choose([r for r in rows if r["kind"] == kind]) for kind in ("min_score", "min_score_rel")}
         fixed = waypoint_metrics([r.cells for r in predictions_from_logits(
             "fixed", arrays["train"], logits[(key, "train")], mask_key, base)], arrays["train"])
-        chosen[key] = dataclasses.replace(base, **{best["kind"]: best["value"]})
+        chosen[key] = chosen_config(base, best)
         direct = waypoint_metrics([r.cells for r in predictions_from_logits(
             "thr", arrays["train"], logits[(key, "train")], mask_key, chosen[key])], arrays["train"])
         best_of["check_direct_decode"] = {k: direct[k] for k in HEADLINE_KEYS}  # = the sweep row (prefix rule)

@@ -103,3 +103,38 @@ def test_params_validation() -> None:
     for bad in ({"k_min": 0}, {"k": 3, "k_min": 4}, {"min_score_rel": 1.5}, {"min_score": "high"}):
         with pytest.raises(ParamsError, match="evaluate.decode"):
             build(DecodeConfig, bad, "evaluate.decode")
+
+
+def _synthetic_table(path, n: int = 24, seed: int = 3) -> tuple[dict, np.ndarray]:
+    """Waypoint arrays of 3 scenes (tests.test_model.synthetic_records) and noisy target-like logits."""
+    from pipeline.waypoint_table import load_waypoint_arrays, write_waypoint_table
+    from tests.test_model import synthetic_records
+
+    write_waypoint_table(path, synthetic_records(n, seed=seed, scene_count=3, panorama="p/{scene}.arrow"))
+    arrays = load_waypoint_arrays(path)
+    rng = np.random.default_rng(seed)
+    logits = 0.3 * np.asarray(arrays["target"], np.float32) + rng.normal(0, 0.4, (len(arrays["target"]),) + SHAPE)
+    return arrays, logits.astype(np.float32)
+
+
+def test_prefix_sweep_equals_decoding_each_setting(tmp_path) -> None:
+    from pipeline.decode_threshold import choose, chosen_config, prefix_sweep
+    from pipeline.metrics.waypoint import HEADLINE_KEYS, waypoint_metrics
+    from pipeline.predictions import predictions_from_logits
+
+    arrays, logits = _synthetic_table(tmp_path / "t.parquet")
+    base = DecodeConfig(k=5, include_first=True)
+    rows = prefix_sweep(arrays, logits, "obstacle_gradient", base)
+    picked = [rows[i] for i in (0, 7, 23, 40)] + [r for r in rows if r["kind"] == "min_score_rel"][::9]
+    for row in picked:
+        cfg = chosen_config(base, row)
+        cells = [r.cells for r in predictions_from_logits("x", arrays, logits, "obstacle_gradient", cfg)]
+        m = waypoint_metrics(cells, arrays)
+        for k in HEADLINE_KEYS:
+            assert row[k] == pytest.approx(m[k], nan_ok=True), (row["kind"], row["value"], k)
+        assert row["mean_count"] == pytest.approx(m["num_waypoints"] / m["num_nodes"])
+    best = choose(rows)
+    assert best["delta_abs"] == min(r["delta_abs"] for r in rows)
+    assert best["delta_abs"] < rows[0]["delta_abs"] or rows[0]["mean_count"] < 5  # a threshold helps the count
+    with pytest.raises(ValueError, match="fixed K"):
+        prefix_sweep(arrays, logits, None, DecodeConfig(min_score=1.0))

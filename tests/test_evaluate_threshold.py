@@ -51,9 +51,48 @@ def test_threshold_rows_beside_fixed_k(workspace: Path) -> None:  # noqa: F811
 def test_threshold_rows_validation() -> None:
     ok = build(EvaluateStage, {"threshold_rows": {"ours_gradient": {"min_score": 1.0}}}, "evaluate")
     assert ok.threshold_decodes()["ours_gradient"].min_score == 1.0
+    assert build(EvaluateStage, {"threshold_rows": {"depth_baseline": {"choose": "train", "k_min": 2}}},
+                 "evaluate").chosen_on_train()["depth_baseline"].k_min == 2
     for bad, msg in (({"reference": {"min_score": 1.0}}, "not a trained row"),
+                     ({"ours_gradient": {"choose": "val"}}, "choose: train"),
+                     ({"ours_gradient": {"choose": "train", "min_score": 1.0}}, "choose: train"),
                      ({"ours_gradient": {"min_scor": 1.0}}, r"threshold_rows.ours_gradient: unknown key"),
                      ({"ours_gradient": {"k_min": 2}}, "set min_score or min_score_rel"),
                      ({"ours_gradient": 0.8}, "expected a mapping")):
         with pytest.raises(ParamsError, match=msg):
             build(EvaluateStage, {"threshold_rows": bad}, "evaluate")
+
+
+def test_thresholds_chosen_on_train_and_reused_by_another_table(workspace: Path) -> None:  # noqa: F811
+    from pipeline.decode_threshold import choose, chosen_config, prefix_sweep
+    from pipeline.evaluate_model import checkpoint_logits
+    from pipeline.io import InputError
+    from pipeline.model.decoding import DecodeConfig
+    from pipeline.waypoint_table import load_waypoint_arrays
+
+    train = make_table(workspace, "train", 15, seed=5)
+    val = make_table(workspace, "val_unseen", 9, seed=2)
+    held = make_table(workspace, "held", 6, seed=9)
+    params = {**PARAMS, "evaluate": {**PARAMS["evaluate"], "decode": {"k": 5, "include_first": True},
+                                     "threshold_rows": {"ours_gradient": {"choose": "train"}}}}
+    paths = EvalPaths(table=val, metrics=Path("reports/v.json"), detail=Path("reports/v_detail.json"),
+                      table_md=Path("reports/v.md"), predictions=Path("data/predictions/v.parquet"), name="v",
+                      train_table=train)
+    run(params, paths, stage_name="evaluate_v")
+    detail = json.loads(paths.detail.read_text())
+    # the stage's choice = the rule applied by hand to the train logits
+    arrays = load_waypoint_arrays(train)
+    logits, _ = checkpoint_logits("models/obstacle_gradient/best.ckpt", arrays, 16)
+    base = DecodeConfig(k=5, include_first=True)
+    expect = chosen_config(base, choose(prefix_sweep(arrays, logits, "obstacle_gradient", base)))
+    assert build(DecodeConfig, detail["threshold_decode"]["ours_gradient_threshold"], "d") == expect
+    assert detail["threshold_choice"]["ours_gradient"]["table"] == str(train)
+    # another table (the held-out stage) reuses the chosen thresholds instead of choosing again
+    held_paths = EvalPaths(table=held, metrics=Path("reports/h.json"), detail=Path("reports/h_detail.json"),
+                           table_md=Path("reports/h.md"), predictions=Path("data/predictions/h.parquet"), name="h",
+                           train_table=Path("missing.parquet"), thresholds_from=paths.detail)
+    run(params, held_paths, stage_name="evaluate_h")
+    held_detail = json.loads(held_paths.detail.read_text())
+    assert held_detail["threshold_decode"] == detail["threshold_decode"]
+    with pytest.raises(InputError, match="threshold_decode"):
+        run(params, EvalPaths(table=held, thresholds_from=Path("reports/nothing.json")), stage_name="evaluate_x")

@@ -76,6 +76,8 @@ def test_holdout_stages_on_the_test_room(tmp_path: Path, shared_data: Path, monk
                          "render": {"workers": 1}, "waypoints": {"figure_nodes": 1}}
     params["evaluate"]["bootstrap"]["n_boot"] = 200
     params["evaluate"]["figure_nodes"] = 1
+    # {choose: train} reads the thresholds the evaluate stage chose; here a fixed threshold row instead
+    params["evaluate"]["threshold_rows"] = {"ours_gradient": {"min_score_rel": 0.8}}
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("OWP_NO_PROGRESS", "1")
@@ -113,3 +115,4 @@ def test_holdout_stages_on_the_test_room(tmp_path: Path, shared_data: Path, monk
         assert m[f"{k}_low"] <= m[k] <= m[f"{k}_high"]
     table = (tmp_path / "reports/waypoint_table_holdout.md").read_text()
     assert "holdout (real meshes" in table and "Depth input" in table
+    assert "ours_gradient_threshold" in detail["rows"] and "ours_gradient_threshold" not in metrics

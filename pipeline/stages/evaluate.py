@@ -17,6 +17,7 @@ logs one MLflow run. :func:`run` does it for any table (the ``evaluate_holdout``
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 from pathlib import Path
 from typing import Any, Sequence
@@ -36,6 +37,7 @@ from pipeline.waypoint_table import load_waypoint_arrays
 
 SPLIT = "val_unseen"
 MODELS_DIR = Path("models")
+TRAIN_TABLE = Path("data/waypoints/train.parquet")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,8 +46,9 @@ class EvaluateStage:
     figure_nodes: int = 6
     batch_size: int = 64
     bootstrap: BootstrapConfig = BootstrapConfig()
-    # row key of ROWS -> overrides of ``decode`` (min_score / min_score_rel / k_min) for an extra
-    # "threshold decoding" row of that predictor; chosen on train by benchmarks/bench_decoding_threshold.py
+    # row key of ROWS -> the decode of an extra "threshold decoding" row of that predictor: either
+    # overrides of ``decode`` (min_score / min_score_rel / k_min), or {choose: train} (optionally
+    # with k_min): the threshold with the lowest train |Δ| (pipeline/decode_threshold.py)
     threshold_rows: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
 
     def validate(self) -> None:
@@ -54,20 +57,38 @@ class EvaluateStage:
                 raise ValueError(f"threshold_rows: {key!r} is not a trained row of {sorted(k for k, v in ROWS.items() if v[1])}")
         self.threshold_decodes()
 
-    def threshold_decodes(self) -> dict[str, DecodeConfig]:
-        """Row key -> the decode settings of its threshold row (``decode`` with the overrides)."""
+    def chosen_on_train(self) -> dict[str, DecodeConfig]:
+        """Rows whose threshold is chosen on train -> their fixed-K base decode (``k_min`` applied)."""
         out = {}
         for key, over in self.threshold_rows.items():
+            if isinstance(over, dict) and "choose" in over:
+                if over["choose"] != "train" or set(over) - {"choose", "k_min"}:
+                    raise ValueError(f"threshold_rows.{key}: expected {{choose: train}} (optionally with k_min), got {over!r}")
+                if self.decode.thresholded:
+                    raise ValueError(f"threshold_rows.{key}: choose needs a fixed-K evaluate.decode (no min_score)")
+                out[key] = self._build(key, {"k_min": over.get("k_min", self.decode.k_min)})
+        return out
+
+    def threshold_decodes(self) -> dict[str, DecodeConfig]:
+        """Rows with a threshold given in params -> the decode of their threshold row."""
+        chosen = self.chosen_on_train()
+        out = {}
+        for key, over in self.threshold_rows.items():
+            if key in chosen:
+                continue
             if not isinstance(over, dict):
                 raise ValueError(f"threshold_rows.{key}: expected a mapping of decode keys, got {over!r}")
-            try:
-                cfg = build(DecodeConfig, {**dataclasses.asdict(self.decode), **over}, f"threshold_rows.{key}", source="")
-            except ParamsError as exc:
-                raise ValueError(str(exc).removeprefix(": ")) from exc
+            cfg = self._build(key, over)
             if not cfg.thresholded:
                 raise ValueError(f"threshold_rows.{key}: set min_score or min_score_rel")
             out[key] = cfg
         return out
+
+    def _build(self, key: str, over: dict[str, Any]) -> DecodeConfig:
+        try:
+            return build(DecodeConfig, {**dataclasses.asdict(self.decode), **over}, f"threshold_rows.{key}", source="")
+        except ParamsError as exc:
+            raise ValueError(str(exc).removeprefix(": ")) from exc
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,6 +103,8 @@ class EvalPaths:
     predictions: Path = Path(f"data/predictions/{SPLIT}.parquet")
     figures: Path = Path("reports/figures/predictions")
     name: str = SPLIT  # table title, MLflow run name suffix and metric prefix
+    train_table: Path = TRAIN_TABLE  # where thresholds {choose: train} are chosen (panoramas relative to .)
+    thresholds_from: Path | None = None  # reuse the thresholds an evaluate run chose (its detail report)
 
 
 # row key -> (label, trained variant or None, reachability-mask map key or None)
@@ -116,9 +139,12 @@ def run(params: dict[str, Any], paths: EvalPaths = EvalPaths(), stage_name: str 
     """Score every row of :data:`ROWS` on ``paths.table`` and write every report of ``paths``."""
     stage = build(EvaluateStage, section(params, "evaluate"), "evaluate")
     seed = derived_seed(global_seed(params), "evaluate-bootstrap")
-    thresholds = stage.threshold_decodes()
     arrays = load_waypoint_arrays(paths.table)
     logits_cache: dict[str, np.ndarray] = {}
+    thresholds, choice = stage.threshold_decodes(), {}
+    if stage.chosen_on_train():
+        chosen, choice = _train_thresholds(stage, paths)
+        thresholds = {k: {**thresholds, **chosen}[k] for k in stage.threshold_rows}
     scored: dict[str, Scored] = {}
     for key, (label, variant, mask_key) in progress(ROWS.items(), f"{stage_name} rows", len(ROWS)):
         if variant is None:
@@ -147,6 +173,7 @@ def run(params: dict[str, Any], paths: EvalPaths = EvalPaths(), stage_name: str 
                       "ci_node": "percentile CI, nodes resampled with replacement (ignores within-scene correlation)"},
         "rows": {k: s.metrics for k, s in scored.items()},
         "threshold_decode": {k + THRESHOLD_SUFFIX: dataclasses.asdict(c) for k, c in thresholds.items()},
+        "threshold_choice": choice,
         "paired_differences": diffs,
         "published_table_iii": {"note": PUBLISHED_NOTE, "rows": PUBLISHED_TABLE_III},
     })
@@ -173,6 +200,39 @@ def run(params: dict[str, Any], paths: EvalPaths = EvalPaths(), stage_name: str 
                                   f"[{s.metrics['ci_cluster']['avg_score']['low']:.2f}, {s.metrics['ci_cluster']['avg_score']['high']:.2f}]"
                                for k, s in scored.items()})
     return scored
+
+
+def _train_thresholds(stage: EvaluateStage, paths: EvalPaths) -> tuple[dict[str, DecodeConfig], dict[str, Any]]:
+    """Thresholds of the ``{choose: train}`` rows: chosen on ``paths.train_table`` (lowest train
+    |Δ|), or read from the detail report of the run that chose them (``paths.thresholds_from``)."""
+    from pipeline.decode_threshold import choose, chosen_config, prefix_sweep  # noqa: PLC0415
+    from pipeline.io import InputError  # noqa: PLC0415
+
+    bases = stage.chosen_on_train()
+    if paths.thresholds_from is not None:
+        try:
+            detail = json.loads(Path(paths.thresholds_from).read_text(encoding="utf-8"))
+            saved = detail["threshold_decode"]
+        except (OSError, ValueError, KeyError) as exc:
+            raise InputError(f"{paths.thresholds_from}: no readable 'threshold_decode' (run the evaluate stage first): {exc}") from exc
+        out = {}
+        for key in bases:
+            if key + THRESHOLD_SUFFIX not in saved:
+                raise InputError(f"{paths.thresholds_from}: threshold_decode has no '{key + THRESHOLD_SUFFIX}' "
+                                 f"(evaluate.threshold_rows changed since the evaluate stage ran?)")
+            out[key] = build(DecodeConfig, saved[key + THRESHOLD_SUFFIX], f"threshold_decode.{key + THRESHOLD_SUFFIX}",
+                             str(paths.thresholds_from))
+        return out, {k: {"from": str(paths.thresholds_from)} for k in bases}
+    train = load_waypoint_arrays(paths.train_table)
+    out, info = {}, {}
+    for key, base in bases.items():
+        _, variant, mask_key = ROWS[key]
+        logits, _ = checkpoint_logits(MODELS_DIR / str(variant) / "best.ckpt", train, stage.batch_size, Path("."))
+        best = choose(prefix_sweep(train, logits, mask_key, base))
+        out[key] = chosen_config(base, best)
+        info[key] = {"rule": "lowest train |Δ| over the min_score and min_score_rel grids (pipeline/decode_threshold.py)",
+                     "table": str(paths.train_table), "train": best}
+    return out, info
 
 
 def main() -> None:

@@ -24,6 +24,7 @@ PATHS = EvalPaths(
     predictions=Path(f"data/predictions_holdout/{SPLIT}.parquet"),
     figures=Path("reports/figures/predictions_holdout"),
     name=f"{SPLIT} (real meshes, never trained on)",
+    thresholds_from=Path("reports/waypoint_metrics_detail.json"),  # thresholds the evaluate stage chose on train
 )
 
 
