@@ -100,6 +100,7 @@ obstacle_maps:
                              #   and the waypoint table (column far_context): input of a variant with data.context: far
 
 waypoints:
+  workers: 2                 # scenes in parallel processes (same table bytes as serial)
   figure_nodes: 4
   heatmap:
     peak: 10.0

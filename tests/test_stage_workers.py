@@ -1,5 +1,5 @@
 """Data stages that run scenes in parallel processes give the same outputs as the serial run:
-``graphs.workers`` (per-scene seeds) and ``obstacle_maps.workers``."""
+``graphs.workers`` (per-scene seeds), ``obstacle_maps.workers`` and ``waypoints.workers``."""
 
 from __future__ import annotations
 
@@ -49,7 +49,7 @@ def workspace(tmp_path: Path, shared_data: Path, monkeypatch: pytest.MonkeyPatch
 
 
 def test_parallel_data_stages_equal_serial(workspace: tuple[Path, dict]) -> None:
-    from pipeline.stages import graphs, obstacle_maps, render
+    from pipeline.stages import graphs, obstacle_maps, render, waypoints
 
     root, params = workspace
     _write_params(root, params, "graphs", 1)
@@ -72,12 +72,20 @@ def test_parallel_data_stages_equal_serial(workspace: tuple[Path, dict]) -> None
     for key, value in serial_maps.items():
         np.testing.assert_array_equal(parallel_maps[key], value, err_msg=key)
 
+    tables = {}
+    for workers in (1, 2):
+        _write_params(root, params, "waypoints", workers)
+        waypoints.main()
+        tables[workers] = {p.name: p.read_bytes() for p in sorted((root / "data/waypoints").glob("*.parquet"))}
+        tables[workers]["quality"] = (root / "reports/obstacle_maps_detail.json").read_bytes()
+    assert tables[2] == tables[1] and len(tables[1]) == 3
 
-@pytest.mark.parametrize("section", ["graphs", "obstacle_maps"])
+
+@pytest.mark.parametrize("section", ["graphs", "obstacle_maps", "waypoints"])
 def test_workers_must_be_positive(workspace: tuple[Path, dict], section: str) -> None:
-    from pipeline.stages import graphs, obstacle_maps
+    import importlib
 
     root, params = workspace
     _write_params(root, params, section, 0)
     with pytest.raises(ValueError, match="workers"):
-        (graphs if section == "graphs" else obstacle_maps).main()
+        importlib.import_module(f"pipeline.stages.{section}").main()

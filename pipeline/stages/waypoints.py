@@ -1,11 +1,12 @@
 """Stage ``waypoints``: DC-VLN ground-truth heatmaps + both obstacle maps -> the waypoint
 table data/waypoints/<split>.parquet; obstacle-map quality -> reports/obstacle_maps.json (headline,
 DVC metrics) and reports/obstacle_maps_detail.json (full);
-sample-node figures -> reports/figures/waypoints/."""
+sample-node figures -> reports/figures/waypoints/. Scenes run in ``waypoints.workers`` processes."""
 
 from __future__ import annotations
 
 import dataclasses
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from pipeline.graph import read_graphs
@@ -34,6 +35,11 @@ MAPS = ("gradient", "height")
 class WaypointsStage:
     heatmap: HeatmapConfig = HeatmapConfig()
     figure_nodes: int = 4  # sample nodes drawn per split
+    workers: int = 1  # scenes in parallel processes (the table bytes do not depend on it)
+
+    def validate(self) -> None:
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
 
 
 def panorama_headings(path: str | Path) -> dict[str, float]:
@@ -45,7 +51,20 @@ def panorama_headings(path: str | Path) -> dict[str, float]:
         return {n: float(h) for n, h in zip(reader.node_ids, reader.headings)}
 
 
-def _scene_records(entry, graph, split: str, stage: WaypointsStage, counters: dict, sample_out: list):
+def _new_counters() -> dict[str, dict[str, AgreementCounter]]:
+    return {m: {k: AgreementCounter() for k in ("all", "stairs_ramps", "flat")} for m in MAPS}
+
+
+def _merge_counters(into: dict, part: dict) -> None:
+    for name, groups in part.items():
+        for group, counter in groups.items():
+            for key, value in counter.counts.items():
+                into[name][group].counts[key] += value
+
+
+def scene_records(entry, graph, split: str, stage: WaypointsStage):
+    """One scene's waypoint-table rows, dropped nodes {node: reason}, obstacle-map agreement
+    counters and figure samples ``(scene_id, node_id, gt, gradient map, height map)``."""
     nav = NavigabilityModel.load(nav_path(entry.scene_id))
     maps = read_obstacle_maps(entry.scene_id)
     far = read_far_context(entry.scene_id)  # None unless obstacle_maps.far_context
@@ -59,7 +78,8 @@ def _scene_records(entry, graph, split: str, stage: WaypointsStage, counters: di
     headings = {n: recorded.get(n, 0.0) for n in graph.nodes}
     kept, dropped = scene_ground_truth(graph, nav.first_collision_distance, headings, stage.heatmap)
     kept = {n: gt for n, gt in kept.items() if n in maps and n in recorded}
-    records = []
+    counters = _new_counters()
+    records, samples = [], []
     for node_id, gt in kept.items():
         grad, hgt = maps[node_id]
         records.append(to_waypoint_record(gt, entry.scene_id, node_id, split, grad, hgt, pano, index[node_id]))
@@ -71,8 +91,20 @@ def _scene_records(entry, graph, split: str, stage: WaypointsStage, counters: di
             counters[name]["all"].add(reach, gt.open_mask)
             counters[name]["stairs_ramps"].add(reach, gt.open_mask, sloped)
             counters[name]["flat"].add(reach, gt.open_mask, ~sloped)
-        sample_out.append((entry.scene_id, node_id, gt, grad, hgt, nav))
-    return records, dropped
+        samples.append((entry.scene_id, node_id, gt, grad, hgt))
+    return records, dropped, counters, samples
+
+
+def _split_results(jobs: list, workers: int, desc: str):
+    """``scene_records`` of every job, in job order (serial, or ``workers`` processes)."""
+    if workers == 1 or len(jobs) <= 1:
+        for job in progress(jobs, desc, len(jobs)):
+            yield scene_records(*job)
+        return
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
+        futures = [pool.submit(scene_records, *job) for job in jobs]
+        for f in progress(futures, desc, len(futures)):
+            yield f.result()
 
 
 def main() -> None:
@@ -80,7 +112,7 @@ def main() -> None:
     stage = build(WaypointsStage, section(params, "waypoints"), "waypoints")
     seed = global_seed(params)
     entries = {e.scene_id: e for e in read_index()}
-    counters = {m: {k: AgreementCounter() for k in ("all", "stairs_ramps", "flat")} for m in MAPS}
+    counters = _new_counters()
     report: dict = {"splits": {}}
     with timed("waypoints") as t, atomic_path(WAYPOINTS_DIR) as tmp:
         tmp.mkdir(parents=True)
@@ -89,10 +121,12 @@ def main() -> None:
             graphs = read_graphs(split_file)
             samples: list = []
             dropped_total: dict[str, int] = {}
+            jobs = [(entries[scene_id], graph, split, stage) for scene_id, graph in graphs.items()]
 
             def scenes():
-                for scene_id, graph in progress(graphs.items(), f"waypoints {split}", len(graphs)):
-                    recs, dropped = _scene_records(entries[scene_id], graph, split, stage, counters, samples)
+                for recs, dropped, part, scene_samples in _split_results(jobs, stage.workers, f"waypoints {split}"):
+                    _merge_counters(counters, part)
+                    samples.extend(scene_samples)
                     for reason in dropped.values():
                         key = DROP_LOW_CONFIDENCE if reason.startswith(DROP_LOW_CONFIDENCE) else reason
                         dropped_total[key] = dropped_total.get(key, 0) + 1
@@ -127,7 +161,8 @@ def _figures(split: str, samples: list, candidates: list[tuple[str, str]], count
 
     by_key = {(s[0], s[1]): s for s in samples}
     for key in [c for c in candidates if c in by_key][:count]:
-        scene_id, node_id, gt, grad, hgt, nav = by_key[key]
+        scene_id, node_id, gt, grad, hgt = by_key[key]
+        nav = NavigabilityModel.load(nav_path(scene_id))
         stem = FIGURES_DIR / f"{split}_{scene_id}_{node_id}"
         with PanoramaReader(panorama_path("data/panoramas", scene_id)) as reader:
             j = reader.index(node_id)
