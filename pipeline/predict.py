@@ -12,7 +12,9 @@ Conventions (:mod:`pipeline.conventions`):
   map is built by :func:`pipeline.obstacle_map.obstacle_maps`.
 * Decoding (:func:`pipeline.model.decoding.decode`): every cell beyond the first obstacle of its
   row is masked (linear reachability; the first obstacle cell itself too unless the decode
-  settings' ``include_first``), softmax over the 1440 cells, greedy NMS top-K.
+  settings' ``include_first``), softmax over the 1440 cells, greedy NMS top-K (or, with the
+  settings' ``min_score`` / ``min_score_rel``, up to K picks above the score threshold: the
+  number of waypoints per map then varies).
 * Settings: the decode settings, the obstacle-map settings and the camera (``camera_height`` m,
   ``hfov`` deg) come from the model's sidecar ``<model>.json`` written by :mod:`pipeline.export`
   (params ``evaluate.decode``, ``obstacle_maps``, ``embodiment``), so the API returns the same
