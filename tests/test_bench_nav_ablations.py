@@ -155,6 +155,30 @@ def test_failed_variant_is_reported_and_the_others_still_paired(tmp_path, monkey
     assert "| w/o VisitInfo | 25.0 [" in md and "+50.0 [" in md and "depth predictor" not in md
 
 
+def test_split_flag_selects_the_episodes_of_every_variant(tmp_path, monkeypatch):
+    """``--split train`` is ``--set nav.split=train``: each variant's params.yaml and the report name it."""
+    import benchmarks.bench_nav_ablations as bench
+
+    root = tmp_path / "src"
+    root.mkdir()
+    p = yaml.safe_load((REPO / "params.yaml").read_text())
+    p["nav"]["n_boot"] = 100
+    (root / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
+    seen = {}
+
+    def fake_run(name, folder, code, mlflow_uri, threads, timeout_s=None):
+        seen[name] = yaml.safe_load((folder / "params.yaml").read_text())["nav"]["split"]
+        (folder / "stage.log").write_text("")
+        return {"returncode": 1, "wall_s": 1.0, "log": str(folder / "stage.log")}
+
+    monkeypatch.setattr(bench, "run_variant", fake_run)
+    out = tmp_path / "nav_ablations.json"
+    main(["--variants", "no_topo_graph", "--split", "train", "--root", str(root), "--work", str(tmp_path / "w"),
+          "--out", str(out)])
+    assert seen == {"full": "train", "no_topo_graph": "train"}
+    assert json.loads(out.read_text())["split"] == "train"
+
+
 # ----------------------------------------------------------------------------- the whole benchmark
 
 @pytest.fixture
