@@ -93,14 +93,21 @@ def main(argv: list[str] | None = None) -> None:
                 m = evaluate_model(res["best_ckpt"], val, decode=decode, boot=BootstrapConfig(n_boot=1), panorama_root=pano_root)
                 runs.append({"seed": seed, "train_seconds": round(time.perf_counter() - t0, 1),
                              **{k: m[k] for k in HEADLINE_KEYS}})
+                results[v] = {"runs": runs, "epochs": epochs, "complete": False}
+                _write(args, decode, results, complete=False)  # a partial result survives an interrupted run
             summary = {k: {"mean": float(np.mean([r[k] for r in runs])),
                            "sd": float(np.std([r[k] for r in runs], ddof=1)) if len(runs) > 1 else 0.0}
                        for k in HEADLINE_KEYS}
-            results[v] = {"runs": runs, "summary": summary, "epochs": epochs}
+            results[v] = {"runs": runs, "summary": summary, "epochs": epochs, "complete": True}
             print(v, {k: f"{s['mean']:.3f} +- {s['sd']:.3f}" for k, s in summary.items()})
+    _write(args, decode, results, complete=True)
+
+
+def _write(args: argparse.Namespace, decode: DecodeConfig, results: dict, complete: bool) -> None:
     write_json(args.out, {"tiny_smoke_check": bool(args.tiny), "seeds": args.seeds, "train": str(args.train),
                           "val": str(args.val), "decode": dataclasses.asdict(decode), "variants": results,
-                          "note": "sd = sample standard deviation over seeds (ddof 1)"})
+                          "complete": complete, "torch_threads": __import__("torch").get_num_threads(),
+                          "note": "sd = sample standard deviation over seeds (ddof 1); train_seconds on a shared machine"})
 
 
 if __name__ == "__main__":
