@@ -15,7 +15,9 @@ bucket of each feature:
 * ``door``: within 1 m of a doorway centre (same storey); ``stairs``: within 1 m of a flight or a
   ramp (same storey band);
 * ``clearance``: distance to the nearest non-navigable cell (navigability model), m;
-* ``openness``: share of the 1440 cells open in the GT open mask.
+* ``openness``: share of the 1440 cells open in the GT open mask;
+* ``place``: the door / stairs buckets made disjoint (near stairs or a ramp; else near a door in a
+  hallway; near a door elsewhere; elsewhere).
 
 Per bucket: Avg_Score and %Open of both and the paired difference ours - depth with a
 scene-clustered 95 % bootstrap interval (:func:`pipeline.metrics.breakdown.bucket_differences`,
@@ -62,6 +64,7 @@ FEATURE_ORDER = {
     "stairs": ["within 1 m of stairs/ramp", "farther"],
     "clearance": ["< 0.5 m", "0.5-1.0 m", ">= 1.0 m"],
     "openness": ["< 40 % open", "40-60 % open", ">= 60 % open"],
+    "place": ["door, in a hallway", "door, elsewhere", "stairs/ramp", "elsewhere"],  # disjoint: stairs first
 }
 NEAR_M = 1.0
 
@@ -97,6 +100,10 @@ def node_features(arrays: dict[str, Any], scenes: dict[str, dict], nav_dir: Path
     out = {k: np.array(v, dtype=object) for k, v in f.items()}
     out["gt_distance"] = bin_labels(dist, COLUMN_GROUPS[0], COLUMN_GROUPS[1], missing="no GT in range")
     out["clearance"] = bin_labels(clearance, [0.0, 0.5, 1.0, math.inf], FEATURE_ORDER["clearance"])
+    near_door, near_stairs = out["door"] != "farther", out["stairs"] != "farther"
+    out["place"] = np.array(["stairs/ramp" if st else ("door, in a hallway" if d and r == "hallway" else
+                             ("door, elsewhere" if d else "elsewhere"))
+                             for st, d, r in zip(near_stairs, near_door, out["room"])], dtype=object)
     openness = np.asarray(arrays["open_mask"]).reshape(n, -1).mean(axis=1)
     out["openness"] = bin_labels(openness, [0.0, 0.4, 0.6, 1.0001], FEATURE_ORDER["openness"])
     return out
@@ -200,7 +207,7 @@ def plot_buckets(breakdown: dict[str, dict], key: str, path: Path, ylabel: str) 
     import matplotlib.pyplot as plt
 
     feats = list(breakdown)
-    fig, axes = plt.subplots(2, (len(feats) + 1) // 2, figsize=(4.0 * ((len(feats) + 1) // 2), 7.5))
+    fig, axes = plt.subplots(3, (len(feats) + 2) // 3, figsize=(4.0 * ((len(feats) + 2) // 3), 10.5))
     for ax, feat in zip(axes.ravel(), feats):
         rows = breakdown[feat]
         names = list(rows)
