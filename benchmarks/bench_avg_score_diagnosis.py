@@ -26,7 +26,9 @@ scene-clustered 95 % bootstrap interval (:func:`pipeline.metrics.breakdown.bucke
 bars with intervals per feature, per rank, and the nodes where depth wins most (GT target heatmap,
 both predictions on the gradient obstacle map).
 
-Usage: ``OMP_NUM_THREADS=1 python -m benchmarks.bench_avg_score_diagnosis`` (about a minute).
+Usage: ``OMP_NUM_THREADS=1 python -m benchmarks.bench_avg_score_diagnosis [--pair OURS DEPTH]
+[--predictions P] [--out J] [--figures D]`` (about a minute; ``--pair ours_gradient_threshold
+depth_baseline_threshold`` compares the threshold-decoding rows of the evaluate stage).
 """
 
 from __future__ import annotations
@@ -226,7 +228,7 @@ def plot_buckets(breakdown: dict[str, dict], key: str, path: Path, ylabel: str) 
         ax.set_ylabel(ylabel, fontsize=8)
     for ax in axes.ravel()[len(feats):]:
         ax.axis("off")
-    fig.suptitle(f"val_unseen, ours (gradient + mask) - depth baseline, {ylabel}; 95 % scene-bootstrap CI "
+    fig.suptitle(f"val_unseen, {A} - {B}, {ylabel}; 95 % scene-bootstrap CI "
                  "(grey: tie, red: depth higher, green: ours higher; no whisker: < 3 scenes, no interval)", fontsize=9)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -243,8 +245,8 @@ def plot_ranks(ranks: list[dict], path: Path) -> None:
 
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(9, 3.6))
     r = np.array([x["rank"] for x in ranks])
-    ax.plot(r, [x["a"] for x in ranks], "o-", label="ours (gradient + mask)")
-    ax.plot(r, [x["b"] for x in ranks], "s-", label="depth baseline")
+    ax.plot(r, [x["a"] for x in ranks], "o-", label=A)
+    ax.plot(r, [x["b"] for x in ranks], "s-", label=B)
     ax.set_xlabel("pick rank")
     ax.set_ylabel("mean target value at the pick (peak 10)")
     ax.legend(fontsize=8)
@@ -279,7 +281,7 @@ def plot_example(arrays: dict[str, Any], i: int, cells: dict[str, list[np.ndarra
         ang, dist = cv.world_to_polar(np.asarray(arrays["position"][i])[[0, 2]], float(arrays["heading"][i]), tp)
         ax.plot(np.atleast_1d(ang), np.atleast_1d(dist), "cx", ms=8, mew=2)
     fig.colorbar(mesh, ax=ax, shrink=0.7, pad=0.1)
-    for k, (name, label) in enumerate(((A, "ours (gradient + mask)"), (B, "depth baseline"))):
+    for k, (name, label) in enumerate(((A, A), (B, B))):
         bx = polar_axes(fig, 1, 3, k + 2)
         draw_node_predictions(bx, arrays["obstacle_gradient"][i], float(arrays["heading"][i]), arrays["position"][i],
                               cells[name][i], tp, title=f"{label}: node Avg_Score {scores[name][i]:.2f}")
@@ -289,16 +291,21 @@ def plot_example(arrays: dict[str, Any], i: int, cells: dict[str, list[np.ndarra
 
 
 def main() -> None:
+    global A, B
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=str(OUT))
     ap.add_argument("--figures", default=str(FIGURES))
     ap.add_argument("--examples", type=int, default=4)
+    ap.add_argument("--predictions", default="data/predictions/val_unseen.parquet")
+    ap.add_argument("--pair", nargs=2, default=["ours_gradient", "depth_baseline"], metavar=("OURS", "DEPTH"),
+                    help="predictor rows compared, e.g. ours_gradient_threshold depth_baseline_threshold")
     args = ap.parse_args()
+    A, B = args.pair
     params = stage_params()
     boot = build(BootstrapConfig, section(params, "evaluate").get("bootstrap", {}), "evaluate.bootstrap")
     seed = derived_seed(global_seed(params), "evaluate-bootstrap")
     arrays = load_waypoint_arrays("data/waypoints/val_unseen.parquet")
-    cells = align_predictions(read_predictions("data/predictions/val_unseen.parquet"), arrays)
+    cells = align_predictions(read_predictions(args.predictions), arrays)
     scenes = {s["scene_id"]: s for s in json.loads(Path("data/scenes/scenes.json").read_text())["scenes"]}
     clusters = np.asarray(arrays["scene_id"], dtype=object)
     contrib = {k: node_contributions(v, arrays) for k, v in cells.items()}
@@ -336,7 +343,7 @@ def main() -> None:
                              "features": {k: str(v[i]) for k, v in feats.items()}, "figure": str(p)})
     report = {
         "pair": f"{A} - {B}", "table": "data/waypoints/val_unseen.parquet",
-        "predictions": "data/predictions/val_unseen.parquet", "num_nodes": int(len(clusters)),
+        "predictions": str(args.predictions), "num_nodes": int(len(clusters)),
         "num_scenes": int(len(set(clusters.tolist()))), "n_boot": boot.n_boot, "level": boot.level, "seed": seed,
         "ci": "percentile bootstrap resampling scenes within each bucket; 'too few scenes' = bucket in one scene",
         "overall": overall, "by_feature": breakdown, "by_pick_rank": ranks, "gt_hits": hits,
