@@ -24,7 +24,8 @@ def test_exported_threshold_decoding_matches_evaluate(exported, tmp_path: Path, 
 
     model, metrics = exported
     params = copy.deepcopy(_params())
-    params["evaluate"]["decode"].update(threshold)
+    params["evaluate"]["decode"].update(threshold)  # threshold decoding as the default (the export's)
+    params["evaluate"]["threshold_rows"] = {}  # {choose: train} rows need a fixed-K default
     model_file = tmp_path / f"thr.{suffix}"
     shutil.copy(metrics[f"{suffix}_path"], model_file)
     meta = metadata_from_params(params, variant="obstacle_gradient", checkpoint="models/obstacle_gradient/best.ckpt")
