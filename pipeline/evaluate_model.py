@@ -35,6 +35,7 @@ from pipeline.model.decoding import DecodeConfig
 from pipeline.predictions import NodePrediction, predictions_from_logits
 
 MODEL_SUFFIXES = (".ckpt", ".onnx", ".pt2")
+LOWER_IS_BETTER = ("delta_abs", "chamfer", "hausdorff")  # a verdict "<row> higher" on these is the worse row
 REFERENCE = "reference"
 
 
@@ -203,7 +204,8 @@ def difference_notes(diffs: Mapping[str, Mapping[str, Mapping[str, Any]]], level
         return []
     lines = [f"Paired differences, {100 * level:.0f} % CI resampling {unit}s (a tie when the interval contains 0):", ""]
     for pair, row in diffs.items():
-        parts = [f"{k} {v['difference']:+.2f} [{v['low']:+.2f}, {v['high']:+.2f}] ({v['verdict']})" for k, v in row.items()]
+        parts = [f"{k}{' (lower is better)' if k in LOWER_IS_BETTER else ''} {v['difference']:+.2f} "
+                 f"[{v['low']:+.2f}, {v['high']:+.2f}] ({v['verdict']})" for k, v in row.items()]
         lines.append(f"- {pair}: " + "; ".join(parts))
     return lines
 
