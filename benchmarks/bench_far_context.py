@@ -105,12 +105,12 @@ def table_with_context(src: Path, dst: Path, root: Path, params: dict[str, Any])
     """``src`` plus the far_context column computed from its panoramas (relative to ``root``)."""
     from pipeline.conventions import pinhole_intrinsics
     from pipeline.far_context import panorama_far_context
-    from pipeline.obstacle_map import ObstacleConfig
+    from pipeline.obstacle_map import ObstacleConfig, obstacle_config
     from pipeline.params import build, embodiment, section
     from pipeline.waypoint_table import WaypointRecord, load_waypoint_arrays, write_waypoint_table
 
     arrays = load_waypoint_arrays(src)
-    cfg = build(ObstacleConfig, section(params, "obstacle_maps"), "obstacle_maps")
+    cfg = obstacle_config(params)
     body = embodiment(params)
     k = pinhole_intrinsics(body.depth_width, body.depth_height, body.hfov)
     n = len(arrays["scene_id"])
@@ -126,6 +126,33 @@ def table_with_context(src: Path, dst: Path, root: Path, params: dict[str, Any])
         scenes.setdefault(str(rec.scene_id), []).append(rec)
     write_waypoint_table(dst, scenes.values())
     return dst
+
+
+def measure_cost(panorama: Path, params: dict[str, Any], nodes: int = 40) -> dict[str, float]:
+    """Milliseconds per panorama of both obstacle maps and of the far context, interleaved on the
+    same decoded panoramas (decoding excluded)."""
+    from pipeline.conventions import pinhole_intrinsics
+    from pipeline.far_context import far_context
+    from pipeline.obstacle_map import ObstacleConfig, obstacle_config, obstacle_maps
+    from pipeline.panorama_store import PanoramaReader
+    from pipeline.params import build, embodiment, section
+
+    cfg = obstacle_config(params)
+    body = embodiment(params)
+    k = pinhole_intrinsics(body.depth_width, body.depth_height, body.hfov)
+    with PanoramaReader(panorama) as reader:
+        depths = [reader.depth(i) for i in range(min(nodes, len(reader)))]
+    t_maps = t_far = 0.0
+    for d in depths:
+        t0 = time.perf_counter()
+        obstacle_maps(d, k, body.camera_height, cfg)
+        t1 = time.perf_counter()
+        far_context(d, k, body.camera_height, cfg)
+        t_far += time.perf_counter() - t1
+        t_maps += t1 - t0
+    n = max(len(depths), 1)
+    return {"panoramas": len(depths), "obstacle_maps_ms": round(1000 * t_maps / n, 2),
+            "far_context_ms": round(1000 * t_far / n, 2), "relative": round(t_far / max(t_maps, 1e-12), 3)}
 
 
 def train_pair(work: Path, params: dict[str, Any], seed: int, epochs: int) -> dict[str, dict]:
@@ -153,8 +180,9 @@ def train_pair(work: Path, params: dict[str, Any], seed: int, epochs: int) -> di
 
 def score(runs: dict[int, dict[str, dict]], table: Path, root: Path, params: dict[str, Any], name: str) -> dict:
     """Rows per seed and variant, and paired differences context - baseline per seed."""
-    from pipeline.evaluate_model import (BootstrapConfig, checkpoint_logits, headline, paired_differences,
-                                         score_logits)
+    from pipeline.evaluate_model import (BootstrapConfig, bootstrap_clusters, checkpoint_logits, headline,
+                                         paired_differences, score_logits)
+    from pipeline.metrics.waypoint import bootstrap_difference
     from pipeline.model.decoding import DecodeConfig
     from pipeline.params import build, section
     from pipeline.stages.common import derived_seed, global_seed
@@ -166,8 +194,9 @@ def score(runs: dict[int, dict[str, dict]], table: Path, root: Path, params: dic
     bseed = derived_seed(global_seed(params), "evaluate-bootstrap")
     arrays = load_waypoint_arrays(table)
     result: dict[str, Any] = {"table": str(table), "num_nodes": int(len(arrays["scene_id"])), "seeds": {}}
+    per_seed: dict[int, dict] = {}
     for seed, pair in runs.items():
-        scored = {}
+        scored = per_seed[seed] = {}
         for variant, res in pair.items():
             logits, _ = checkpoint_logits(res["best_ckpt"], arrays, 64, root)
             scored[variant] = score_logits(variant, variant, arrays, logits, "obstacle_gradient", decode, boot, bseed)
@@ -180,8 +209,26 @@ def score(runs: dict[int, dict[str, dict]], table: Path, root: Path, params: dic
         }
     d = [s["paired_difference"] for s in result["seeds"].values()]
     result["mean_difference_over_seeds"] = {k: float(np.mean([x[k]["difference"] for x in d])) for k in d[0]}
+    if len(runs) > 1:  # every seed's prediction of a node counted together: one paired difference over all seeds
+        pooled = {v: _pooled([per_seed[s][v].contributions for s in runs]) for v in (BASE, CONTEXT)}
+        result["pooled_over_seeds"] = {"rows": {v: {k: c.metric(k) for k in ("pct_open", "avg_score")}
+                                                for v, c in pooled.items()}, "paired_difference": {}}
+        clusters, _ = bootstrap_clusters(arrays, boot)
+        for k in ("pct_open", "avg_score"):
+            est, lo, hi = bootstrap_difference(pooled[CONTEXT], pooled[BASE], k, clusters, boot.n_boot, bseed, boot.level)
+            verdict = "tie" if (np.isnan(lo) or lo <= 0.0 <= hi) else (f"{CONTEXT} higher" if lo > 0 else f"{BASE} higher")
+            result["pooled_over_seeds"]["paired_difference"][k] = {"difference": est, "low": lo, "high": hi,
+                                                                   "verdict": verdict}
     result["name"] = name
     return result
+
+
+def _pooled(parts: list) -> Any:
+    """NodeContributions summed over seeds (node order kept): each metric pools every seed's waypoints."""
+    from pipeline.metrics.waypoint import NodeContributions
+
+    keys = parts[0].num.keys()
+    return NodeContributions({k: sum(p.num[k] for p in parts) for k in keys}, {k: sum(p.den[k] for p in parts) for k in keys})
 
 
 def markdown(report: dict) -> str:
@@ -189,6 +236,10 @@ def markdown(report: dict) -> str:
              "Same training seed per pair; `estimate [low, high]` = 95 % percentile bootstrap resampling "
              "scenes (spatial blocks on the single hospital); difference = context - baseline, paired on the "
              "same nodes and resamples; a tie when its interval contains 0.", ""]
+    cost = report.get("cost_per_panorama")
+    if cost:
+        lines += [f"Cost per panorama (one core, {cost['panoramas']} panoramas): obstacle maps "
+                  f"{cost['obstacle_maps_ms']:.1f} ms, far context {cost['far_context_ms']:.1f} ms.", ""]
     for name, res in report["evaluations"].items():
         lines += [f"## {name} ({res['num_nodes']} nodes)", "",
                   "| seed | model | %Open | Avg_Score | d_C | d_H |", "|---:|---|---:|---:|---:|---:|"]
@@ -202,6 +253,12 @@ def markdown(report: dict) -> str:
         for seed, s in res["seeds"].items():
             pd = s["paired_difference"]
             lines.append(f"| {seed} | " + " | ".join(
+                f"{pd[k]['difference']:+.2f} [{pd[k]['low']:+.2f}, {pd[k]['high']:+.2f}] ({pd[k]['verdict']})"
+                for k in ("pct_open", "avg_score")) + " |")
+        pooled = res.get("pooled_over_seeds")
+        if pooled:
+            pd = pooled["paired_difference"]
+            lines.append(f"| all {len(res['seeds'])} seeds pooled | " + " | ".join(
                 f"{pd[k]['difference']:+.2f} [{pd[k]['low']:+.2f}, {pd[k]['high']:+.2f}] ({pd[k]['verdict']})"
                 for k in ("pct_open", "avg_score")) + " |")
         lines.append("")
@@ -253,6 +310,7 @@ def main(argv: list[str] | None = None) -> None:
         htable = table_with_context(holdout, work / "holdout/data/waypoints/holdout.parquet", REPO / "data/holdout", hparams)
         report["tables"]["holdout"] = compare_tables(htable, holdout)
         report["evaluations"]["holdout (hospital)"] = score(runs, htable, REPO / "data/holdout", wparams, "holdout")
+    report["cost_per_panorama"] = measure_cost(REPO / "data/panoramas/house_000.arrow", wparams)
     report["seconds"] = round(time.perf_counter() - t0, 1)
     os.chdir(REPO)
     write_json(OUT_JSON, report)
