@@ -192,7 +192,8 @@ def run(params: dict[str, Any], paths: EvalPaths = EvalPaths(), stage_name: str 
 
         rng = np.random.default_rng(derived_seed(global_seed(params), "evaluate-figures"))
         idx = sorted(rng.choice(n, size=min(stage.figure_nodes, n), replace=False).tolist())
-        save_prediction_figures(paths.figures, arrays, {s.label: [r.cells for r in s.records] for s in scored.values()}, idx)
+        labels = {s.label: [r.cells for r in s.records] for s in scored.values()}
+        save_prediction_figures(paths.figures, arrays, {k.replace(", threshold", ",\nthreshold"): v for k, v in labels.items()}, idx)
     _log_mlflow(scored, diffs, stage, paths, stage_name)
     print(table)
     print_summary(stage_name, {k: f"%Open {s.metrics['pct_open']:.1f} [{s.metrics['ci_cluster']['pct_open']['low']:.1f}, "
