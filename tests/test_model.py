@@ -334,7 +334,10 @@ def test_sdpa_encoder_matches_torch_transformer_encoder(band: int | None) -> Non
         b.qkv.bias.data.copy_(a.self_attn.in_proj_bias)
     x = torch.rand(3, tokens, d)
     mask = circular_band_mask(tokens, band)
+    loaded = Encoder(d, heads, ff, 0.0, 2).eval()
+    loaded.load_state_dict(ref.state_dict())  # checkpoints of the former nn.TransformerEncoder load
     with torch.no_grad():
         torch.testing.assert_close(ours(x, mask=mask), ref(x, mask=mask), atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(loaded(x, mask=mask), ref(x, mask=mask), atol=1e-5, rtol=1e-5)
         if mask is not None:  # the mask matters
             assert not torch.allclose(ours(x, mask=mask), ours(x), atol=1e-3)

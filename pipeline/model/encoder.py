@@ -8,6 +8,7 @@ while SDPA runs the fused CPU flash-attention kernel: about 30 % of an obstacle-
 step on CPU (``benchmarks/bench_step_speed.py``). Exports to ONNX with the dynamo exporter.
 
 Masks follow ``nn.TransformerEncoder``: a boolean ``(T, T)`` mask, ``True`` = blocked.
+Checkpoints written with ``nn.TransformerEncoder`` load unchanged (:func:`legacy_key`).
 """
 
 from __future__ import annotations
@@ -15,6 +16,19 @@ from __future__ import annotations
 import torch
 from torch import nn
 from torch.nn import functional as F
+
+
+# nn.TransformerEncoderLayer parameter names -> this module's (the rest are the same).
+_LEGACY = {"self_attn.in_proj_weight": "qkv.weight", "self_attn.in_proj_bias": "qkv.bias",
+           "self_attn.out_proj.weight": "out_proj.weight", "self_attn.out_proj.bias": "out_proj.bias"}
+
+
+def legacy_key(key: str) -> str:
+    """The name in this encoder of a ``nn.TransformerEncoder`` state-dict key (relative to the encoder)."""
+    for old, new in _LEGACY.items():
+        if key.endswith("." + old):
+            return key[: -len(old)] + new
+    return key
 
 
 class EncoderLayer(nn.Module):
@@ -55,6 +69,15 @@ class Encoder(nn.Module):
             raise ValueError(f"layers must be >= 1, got {layers}")
         att = dropout if attention_dropout is None else attention_dropout
         self.layers = nn.ModuleList(EncoderLayer(d_model, heads, ff, dropout, att) for _ in range(layers))
+        self._register_load_state_dict_pre_hook(self._rename_legacy_keys)
+
+    @staticmethod
+    def _rename_legacy_keys(state_dict: dict, prefix: str, *args: object) -> None:
+        """Load checkpoints of the former ``nn.TransformerEncoder`` (same computation, other names)."""
+        for key in [k for k in state_dict if k.startswith(prefix)]:
+            new = prefix + legacy_key(key[len(prefix):])
+            if new != key:
+                state_dict[new] = state_dict.pop(key)
 
     def forward(self, x: torch.Tensor, mask: torch.Tensor | None = None, is_causal: bool = False) -> torch.Tensor:
         if is_causal:
