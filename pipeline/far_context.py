@@ -29,9 +29,8 @@ from pipeline.conventions import (
     FAR_OBSTACLE,
     FAR_UNOBSERVED,
     NUM_ANGLES,
-    NUM_VIEWS,
 )
-from pipeline.obstacle_map import ObstacleConfig, pixel_geometry
+from pipeline.obstacle_map import ObstacleConfig, panorama_points
 
 _EDGES = np.asarray(FAR_CONTEXT_EDGES, np.float32)
 
@@ -44,18 +43,11 @@ def far_context(
 ) -> np.ndarray:
     """``(120, FAR_CONTEXT_CHANNELS)`` float32 far-context states of a ``(12, H, W)`` z-depth
     panorama (metres; view k at relative heading ``k * 30 deg`` clockwise; camera height metres)."""
-    d = np.asarray(depth_views, np.float32)
-    if d.ndim != 3 or d.shape[0] != NUM_VIEWS:
-        raise ValueError(f"depth_views must be (12, H, W), got {d.shape}")
-    s = config.pixel_stride
-    geo = pixel_geometry(intrinsics, d.shape[1], d.shape[2], s)
-    z = (d[:, ::s, ::s] if s > 1 else d).ravel()
+    row, rng, height, valid = panorama_points(depth_views, intrinsics, camera_height, config)
     with np.errstate(invalid="ignore"):
-        rng = z * geo.range_scale
-        height = np.float32(camera_height) - geo.down * z
-        ok = (z > 0) & np.isfinite(z) & (rng >= _EDGES[0]) & (rng < _EDGES[-1]) & (height <= config.max_point_height)
+        ok = valid & (rng >= _EDGES[0]) & (rng < _EDGES[-1])
     bins = np.searchsorted(_EDGES, rng[ok], side="right") - 1
-    cell = geo.row[ok] * FAR_CONTEXT_CHANNELS + bins
+    cell = row[ok] * FAR_CONTEXT_CHANNELS + bins
     hgt = height[ok]
     observed = np.zeros(NUM_ANGLES * FAR_CONTEXT_CHANNELS, bool)
     observed[cell] = True

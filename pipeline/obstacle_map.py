@@ -178,14 +178,16 @@ def agent_frame_points(
     return np.mod(rel[ok], 2 * np.pi), z * np.sqrt(1.0 + a[ok] ** 2), camera_height - b[ok] * z
 
 
-def cell_max_heights(
+def panorama_points(
     depth_views: np.ndarray,
     intrinsics: np.ndarray,
     camera_height: float,
     config: ObstacleConfig = ObstacleConfig(),
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per-cell maximum point height (120, 12) float32 metres above the foot (NaN = unobserved)
-    and the fixed-height baseline hit mask (120, 12) bool (a point in [height_min, height_max])."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The points of a ``(12, H, W)`` z-depth panorama (every ``config.pixel_stride``-th pixel):
+    angle row (clockwise from the heading), horizontal range (m), height above the foot (m) and
+    a validity mask (a finite hit at most ``config.max_point_height`` high). Shared by the
+    obstacle maps and :mod:`pipeline.far_context`, so both read the same points."""
     d = np.asarray(depth_views, np.float32)
     if d.ndim != 3 or d.shape[0] != NUM_VIEWS:
         raise ValueError(f"depth_views must be (12, H, W), got {d.shape}")
@@ -194,10 +196,24 @@ def cell_max_heights(
     z = (d[:, ::s, ::s] if s > 1 else d).ravel()
     with np.errstate(invalid="ignore"):
         rng = z * geo.range_scale
-        col = np.floor(rng / np.float32(DISTANCE_BIN)).astype(np.int64) - 1  # NaN -> garbage, masked below
         height = np.float32(camera_height) - geo.down * z
-        ok = (z > 0) & np.isfinite(z) & (col >= 0) & (col < NUM_DISTANCES) & (height <= config.max_point_height)
-    cell = geo.row[ok] * NUM_DISTANCES + col[ok]
+        valid = (z > 0) & np.isfinite(z) & (height <= config.max_point_height)
+    return geo.row, rng, height, valid
+
+
+def cell_max_heights(
+    depth_views: np.ndarray,
+    intrinsics: np.ndarray,
+    camera_height: float,
+    config: ObstacleConfig = ObstacleConfig(),
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-cell maximum point height (120, 12) float32 metres above the foot (NaN = unobserved)
+    and the fixed-height baseline hit mask (120, 12) bool (a point in [height_min, height_max])."""
+    row, rng, height, valid = panorama_points(depth_views, intrinsics, camera_height, config)
+    with np.errstate(invalid="ignore"):
+        col = np.floor(rng / np.float32(DISTANCE_BIN)).astype(np.int64) - 1  # NaN -> garbage, masked below
+    ok = valid & (col >= 0) & (col < NUM_DISTANCES)
+    cell = row[ok] * NUM_DISTANCES + col[ok]
     hgt = height[ok]
     best = np.full(NUM_ANGLES * NUM_DISTANCES, -np.inf, np.float32)
     np.maximum.at(best, cell, hgt)
