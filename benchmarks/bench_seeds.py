@@ -62,6 +62,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--epochs", type=int, default=None, help="default: train.common.epochs")
     ap.add_argument("--tiny", action="store_true", help="smoke check on small synthetic tables, 1 epoch")
     ap.add_argument("--out", default="reports/benchmarks/seeds.json")
+    ap.add_argument("--resume", action="store_true", help="keep the runs already in --out (same seeds, tables, epochs)")
     args = ap.parse_args(argv)
     if len(args.seeds) < 3 and not args.tiny:
         raise SystemExit("need >= 3 seeds for a spread")
@@ -70,6 +71,13 @@ def main(argv: list[str] | None = None) -> None:
     variants = args.variants or list(section(params, "train")["variants"])
     decode = build(DecodeConfig, section(params, "evaluate").get("decode", {}), "evaluate.decode")
     results: dict[str, dict] = {}
+    done: dict[tuple[str, int], dict] = {}
+    if args.resume and Path(args.out).is_file():
+        import json
+
+        old = json.loads(Path(args.out).read_text())
+        if (old.get("train"), old.get("val"), old.get("tiny_smoke_check")) == (str(args.train), str(args.val), bool(args.tiny)):
+            done = {(v, r["seed"]): r for v, x in old.get("variants", {}).items() for r in x["runs"]}
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         train, val, pano_root = Path(args.train), Path(args.val), Path(".")
@@ -81,6 +89,9 @@ def main(argv: list[str] | None = None) -> None:
             epochs = 1 if args.tiny else (args.epochs or base.epochs)
             runs = []
             for seed in args.seeds:
+                if (v, seed) in done:
+                    runs.append(done[(v, seed)])
+                    continue
                 cfg = dataclasses.replace(base, seed=seed, epochs=epochs, csv_dir=str(root / "csv"),
                                           data=dataclasses.replace(base.data, panorama_root=str(pano_root)))
                 if args.tiny:
