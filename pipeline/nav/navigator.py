@@ -134,6 +134,24 @@ def semantic_views(points: np.ndarray, pose: Pose, camera: Camera, hfov: float) 
     return tuple(sorted(set(DIRECTION_VIEWS.values()) | {k for k in ks if k >= 0}))
 
 
+def _option_window(obs: Observation, point: np.ndarray, hfov: float,
+                   cameras: list[Camera] | None) -> tuple[int, slice, slice] | None:
+    """(row, rows, columns) of the label window of :func:`option_labels`; None when no view sees the point."""
+    cams = obs.cameras
+    cam_h = float(cams[0].position[1] - obs.pose.position[1])
+    raised = np.asarray(point, np.float64).reshape(3) + np.array([0.0, cam_h, 0.0])
+    w, h = cams[0].width, cams[0].height
+    k = label_view(point, obs.pose, cams[0], cameras or label_cameras(obs.pose, cams[0], hfov))
+    if k < 0:
+        return None
+    uv, depth, ok = project(np.asarray(point, np.float64).reshape(1, 3), cams[k])
+    u = float(project(raised[None], cams[k])[0][0, 0])
+    v_bottom = float(uv[0, 1]) + h / 10.0 if ok[0] else float(h)
+    u0, u1 = int(max(0, u - w / 5.0)), int(min(w, u + w / 5.0 + 1))
+    v0, v1 = int(h / 4.0), int(min(h, max(v_bottom, h / 4.0 + 1)))
+    return obs.row(k), slice(v0, v1), slice(u0, u1)
+
+
 def option_labels(obs: Observation, point: np.ndarray, categories: list[str], min_pixels: int,
                   hfov: float, cameras: list[Camera] | None = None) -> list[str]:
     """ORACLE: object categories around a floor point in the view that looks most directly at it.
@@ -145,24 +163,68 @@ def option_labels(obs: Observation, point: np.ndarray, categories: list[str], mi
     """
     if obs.category is None:
         return []
-    cams = obs.cameras
-    cam_h = float(cams[0].position[1] - obs.pose.position[1])
-    raised = np.asarray(point, np.float64).reshape(3) + np.array([0.0, cam_h, 0.0])
-    w, h = cams[0].width, cams[0].height
-    k = label_view(point, obs.pose, cams[0], cameras or label_cameras(obs.pose, cams[0], hfov))
-    if k < 0:
+    win = _option_window(obs, point, hfov, cameras)
+    if win is None:
         return []
-    uv, depth, ok = project(np.asarray(point, np.float64).reshape(1, 3), cams[k])
-    u = float(project(raised[None], cams[k])[0][0, 0])
-    v_bottom = float(uv[0, 1]) + h / 10.0 if ok[0] else float(h)
-    u0, u1 = int(max(0, u - w / 5.0)), int(min(w, u + w / 5.0 + 1))
-    v0, v1 = int(h / 4.0), int(min(h, max(v_bottom, h / 4.0 + 1)))
-    c = obs.category[obs.row(k), v0:v1, u0:u1].ravel()
+    c = obs.category[win].ravel()
     c = c[c >= 0].astype(np.int64)
     counts = np.bincount(c, minlength=len(categories)) if c.size else np.zeros(len(categories), np.int64)
     order = np.argsort(-counts, kind="stable")
     return [categories[i] for i in order
             if i < len(categories) and counts[i] >= min_pixels and categories[i] not in STRUCTURE]
+
+
+def instance_boxes(scene: Any) -> np.ndarray | None:
+    """(K, 4) horizontal boxes ``[x_min, z_min, x_max, z_max]`` (world metres) of the scene's instances
+    (``face_instance``), computed once per scene object; None when the scene has no mesh/instances."""
+    boxes = getattr(scene, "_nav_instance_boxes", None)
+    if boxes is not None:
+        return boxes
+    mesh, inst = getattr(scene, "mesh", None), getattr(scene, "face_instance", None)
+    if mesh is None or inst is None:
+        return None
+    inst = np.asarray(inst)
+    k = int(inst.max(initial=-1)) + 1
+    boxes = np.tile(np.array([np.inf, np.inf, -np.inf, -np.inf]), (k, 1))
+    ok = inst >= 0
+    xz = np.asarray(mesh.vertices, np.float64)[np.asarray(mesh.faces)[ok]][..., [0, 2]]  # (F, 3, 2)
+    np.minimum.at(boxes[:, :2], inst[ok], xz.min(axis=1))
+    np.maximum.at(boxes[:, 2:], inst[ok], xz.max(axis=1))
+    try:
+        scene._nav_instance_boxes = boxes
+    except AttributeError:  # pragma: no cover - frozen / slotted scene objects: recomputed
+        pass
+    return boxes
+
+
+def box_distance(point: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """Horizontal metres from a world point (3,) to each box ``[x_min, z_min, x_max, z_max]`` (0 inside)."""
+    p = np.asarray(point, np.float64).reshape(3)[[0, 2]]
+    d = np.maximum(np.maximum(boxes[:, :2] - p, p - boxes[:, 2:]), 0.0)
+    return np.hypot(d[:, 0], d[:, 1])
+
+
+def label_distances(instances: np.ndarray, point: np.ndarray, scene: Any, min_pixels: int) -> dict[str, float]:
+    """ORACLE: per non-structure category among the pixel ``instances`` (any shape, -1 = none), the
+    horizontal metres from ``point`` (3,) to its nearest instance with at least ``min_pixels`` pixels."""
+    boxes = instance_boxes(scene)
+    if boxes is None:
+        return {}
+    ids = np.asarray(instances).ravel()
+    ids = ids[(ids >= 0) & (ids < len(boxes))].astype(np.int64)
+    if not ids.size:
+        return {}
+    counts = np.bincount(ids, minlength=len(boxes))
+    seen = np.flatnonzero(counts >= min_pixels)
+    dist = box_distance(point, boxes[seen])
+    cats = np.asarray(scene.instance_category)[seen]
+    names = list(scene.categories)
+    out: dict[str, float] = {}
+    for c, d in zip(cats, dist):
+        name = names[int(c)] if 0 <= int(c) < len(names) else None
+        if name is not None and name not in STRUCTURE and float(d) < out.get(name, np.inf):
+            out[name] = float(d)
+    return out
 
 
 def draw_option_ids(image: np.ndarray, points: np.ndarray, ids: list[int], pose: Pose, view: int,
@@ -200,9 +262,19 @@ def build_options(graph: TopoGraph, current: int, obs: Observation, scene: Any, 
             visited=graph.nodes[nid].visited,
             labels=option_labels(obs, p, list(scene.categories), min_pixels, hfov, cams),
             room=None if room is None else room.get("type"),
+            label_distances=_window_distances(obs, p, scene, min_pixels, hfov, cams),
         ))
     out.sort(key=lambda o: (abs(_signed(o.relative_angle)), o.node_id))
     return out
+
+
+def _window_distances(obs: Observation, point: np.ndarray, scene: Any, min_pixels: int, hfov: float,
+                      cameras: list[Camera] | None) -> dict[str, float]:
+    """:func:`label_distances` from an option's floor point over its :func:`option_labels` window."""
+    if obs.instance is None:
+        return {}
+    win = _option_window(obs, point, hfov, cameras)
+    return {} if win is None else label_distances(obs.instance[win], point, scene, min_pixels)
 
 
 def prompt_views(obs: Observation, graph: TopoGraph, options: list[ActionOption], hfov: float,
@@ -315,6 +387,8 @@ def run_navigator_episode(
                        for d, k in DIRECTION_VIEWS.items()} if obs.category is not None else {}
         state = NavigatorState(str(episode.instruction), step, current, list(trajectory), graph, options, views,
                                view_labels, None if cur_room is None else cur_room.get("type"))
+        if obs.instance is not None:  # ORACLE: how far each category seen from here is (all cast views)
+            state.label_distances = label_distances(obs.instance, obs.pose.position, scene, config.label_min_pixels)
         prompt = build_prompt(state, switches, prompt_config)
         state.targets = prompt.allowed_ids
         tm["prompt"] = time.perf_counter() - t0
@@ -330,7 +404,8 @@ def run_navigator_episode(
             "step": step, "current": current, "position": env.position.tolist(), "heading": env.heading,
             "num_waypoints": n_waypoints, "num_nodes": len(graph.nodes),
             "options": [{"id": o.node_id, "direction": o.direction, "angle_deg": math.degrees(o.relative_angle),
-                         "distance": o.distance, "visited": o.visited, "labels": o.labels, "room": o.room}
+                         "distance": o.distance, "visited": o.visited, "labels": o.labels, "room": o.room,
+                         "label_distances": {k: round(v, 2) for k, v in o.label_distances.items()}}
                         for o in options],
             "allowed": list(prompt.allowed_actions), "action": action, "thought": decision.thought,
             "raw": decision.raw, "fallback": fallback, "usage": dict(decision.usage), "prompt_key": prompt.cache_key(),

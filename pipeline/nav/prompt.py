@@ -86,6 +86,8 @@ class ActionOption:
     visited: bool
     labels: list[str] = dataclasses.field(default_factory=list)  # ORACLE: categories around the node in its view
     room: str | None = None  # ORACLE: room type at the node
+    #: ORACLE: per label, horizontal metres from the node to the nearest instance of it seen in the window
+    label_distances: dict[str, float] = dataclasses.field(default_factory=dict)
 
 
 @dataclasses.dataclass
@@ -102,6 +104,8 @@ class NavigatorState:
     view_labels: dict[str, list[str]] = dataclasses.field(default_factory=dict)  # ORACLE
     current_room: str | None = None  # ORACLE
     targets: list[int] = dataclasses.field(default_factory=list)  # allowed node ids: options first (Prompt.allowed_actions)
+    #: ORACLE: per category seen in the step's cast views, horizontal metres from the agent to its nearest instance
+    label_distances: dict[str, float] = dataclasses.field(default_factory=dict)
 
 
 @dataclasses.dataclass

@@ -256,6 +256,15 @@ def parse_instruction(instruction: str) -> list[SubGoal]:
 
 #: labels that show a doorway in an option's view (the way out of a room)
 DOOR_LABELS = frozenset({"door_frame", "door"})
+#: room types that join rooms: never "off the plan" while searching for a room
+CONNECTOR_ROOMS = frozenset({"hallway", "stairwell"})
+
+
+def plan_rooms(goals: Sequence[SubGoal]) -> frozenset[str]:
+    """Room types a parsed instruction names (exit / room / stop-room sub-goals) plus the connectors."""
+    named = {g.target for g in goals if g.kind in ("exit", "room") and g.target}
+    named |= {g.room for g in goals if g.kind == "stop" and g.room}
+    return frozenset(named) | CONNECTOR_ROOMS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -274,6 +283,11 @@ class GroundedConfig:
     arrive_tolerance: float = 0.4  # m: ending farther than this from the chosen node = the move was blocked
     w_remote_distance: float = 0.3  # per metre of graph path to a non-option target
     stairs_rise: float = 0.15  # metres: an option this much higher/lower is up/down
+    stop_near: float = 1.5  # m (horizontal): the stop object is reached when its nearest instance is this close
+    pass_near: float = 2.5  # m: an object sub-goal ("past the sofa") is met when an instance is this close
+    w_approach: float = 1.5  # option/place near the next object/stop landmark: w * (1 - d / approach_range)
+    approach_range: float = 4.0  # m
+    w_offplan: float = 1.5  # room search: penalty for an option in a room type the instruction never names
     max_decisions: int = 15  # STOP at the last decision the navigator allows
 
 
@@ -293,6 +307,8 @@ class _Memory:
     last_target: tuple[int, np.ndarray] | None = None  # the node chosen last and its position then
     blocked: list[np.ndarray] = dataclasses.field(default_factory=list)  # positions of targets not reached
     remote_tried: set[int] = dataclasses.field(default_factory=set)  # non-option targets already chosen
+    node_dist: dict[int, dict[str, float]] = dataclasses.field(default_factory=dict)  # node -> label -> metres
+    plan_rooms: frozenset[str] = frozenset()  # room types the instruction names, plus the connectors
 
 
 def _wrap(a: float) -> float:
@@ -319,6 +335,7 @@ class GroundedPolicy:
             mem = self._memory.get(state.graph)
             if mem is None:
                 mem = _Memory(parse_instruction(state.instruction))
+                mem.plan_rooms = plan_rooms(mem.goals)
                 mem.origin = np.asarray(state.graph.position(state.current), np.float64)
                 self._memory[state.graph] = mem
             return mem
@@ -328,6 +345,9 @@ class GroundedPolicy:
             mem.node_labels.setdefault(o.node_id, set()).update(o.labels or [])
             if o.node_id not in mem.node_room or mem.node_room[o.node_id] is None:
                 mem.node_room[o.node_id] = o.room
+            dist = mem.node_dist.setdefault(o.node_id, {})
+            for lab, d in (getattr(o, "label_distances", None) or {}).items():
+                dist[lab] = min(float(d), dist.get(lab, math.inf))
         mem.node_room[state.current] = state.current_room
         here = np.asarray(state.graph.position(state.current), np.float64)
         if mem.last_target is not None:  # did the last move arrive? (the History image shows where we are)
@@ -364,7 +384,8 @@ class GroundedPolicy:
                 return False
             return not goal.other or any(r != goal.target for r in mem.rooms_since if r is not None)
         if goal.kind == "object":
-            return goal.target in labels
+            d = self._here_distance(goal.target, state)
+            return goal.target in labels or (d is not None and d <= self.config.pass_near)
         if goal.kind == "distance":
             return mem.walked >= 0.7 * goal.metres
         if goal.kind == "stairs":
@@ -374,7 +395,13 @@ class GroundedPolicy:
             return sign * dy > self.config.stairs_rise and not further
         if goal.kind == "stop":
             if goal.target is not None:
-                if goal.target not in labels or goal.room not in (None, room) and room is not None:
+                if goal.room not in (None, room) and room is not None:
+                    return False
+                if getattr(state, "label_distances", None):
+                    # the distances of what the panorama shows: reached when the nearest instance is close
+                    d = self._here_distance(goal.target, state)
+                    return d is not None and d <= self.config.stop_near
+                if goal.target not in labels:
                     return False
                 # a node's labels show what lies at or beyond it along its bearing: keep approaching
                 # while an option ahead still shows the object
@@ -386,6 +413,12 @@ class GroundedPolicy:
                 return mem.final_room_steps >= 2 or not self._ahead(mem, state, lambda o: o.room == goal.room)
             return True  # a bare stop / stairs end: met once the sub-goals before it are
         return False
+
+    @staticmethod
+    def _here_distance(label: str | None, state: "NavigatorState") -> float | None:
+        """ORACLE: horizontal metres from the agent to the nearest ``label`` instance its panorama shows."""
+        d = (getattr(state, "label_distances", None) or {}).get(label) if label else None
+        return None if d is None else float(d)
 
     def _ahead(self, mem: _Memory, state: "NavigatorState", pred: Any) -> bool:
         """Some reachable option within +-60 deg of the heading (unvisited, when VisitInfo is on) satisfies ``pred``."""
@@ -461,6 +494,8 @@ class GroundedPolicy:
         if goal.kind == "room":
             if room == goal.target and (state.current_room != goal.target or not goal.other):
                 return 1.0
+            if goal.target == "stairwell" and ("stairs" in labels or abs(self._dy(state, nid)) > self.config.stairs_rise):
+                return 0.7  # the stairs lead into the stair hall
             objs = ROOM_OBJECTS.get(goal.target or "", ())
             return self.config.w_room_objects if any(o in labels for o in objs) else 0.0
         if goal.kind in ("object", "stop") and goal.target is not None:
@@ -497,11 +532,34 @@ class GroundedPolicy:
             return 0.0
         return self.config.w_door if mem.node_labels.get(nid, set()) & DOOR_LABELS else 0.0
 
+    def _approach_score(self, nid: int, goal: SubGoal, mem: _Memory) -> float:
+        """``w_approach`` scaled by how close node ``nid`` is to the next object / stop landmark (its
+        remembered label distances; 0 when unknown)."""
+        if goal.kind not in ("object", "stop") or goal.target is None:
+            return 0.0
+        d = mem.node_dist.get(nid, {}).get(goal.target)
+        if d is None:
+            return 0.0
+        return self.config.w_approach * max(0.0, 1.0 - d / self.config.approach_range)
+
+    def _offplan(self, nid: int, goal: SubGoal, mem: _Memory, state: "NavigatorState") -> bool:
+        """Room search and node ``nid`` lies in a room type the instruction never names (not a connector)."""
+        room = mem.node_room.get(nid)
+        return (room is not None and room not in mem.plan_rooms and self._needs_other_room(goal, state))
+
+    def _place_score(self, nid: int, mem: _Memory, state: "NavigatorState") -> float:
+        """The terms an option and a far place share: landmarks, room search (doorways, off-plan rooms), approach."""
+        goal = mem.goals[mem.k]
+        s = self._landmark_score(nid, mem, state) + self._door_score(nid, goal, mem, state)
+        s += self._approach_score(nid, goal, mem)
+        if self._offplan(nid, goal, mem, state):
+            s -= self.config.w_offplan
+        return s
+
     def _option_score(self, o: Any, mem: _Memory, state: "NavigatorState") -> float:
         c = self.config
-        s = self._landmark_score(o.node_id, mem, state)
+        s = self._place_score(o.node_id, mem, state)
         goal = mem.goals[mem.k]
-        s += self._door_score(o.node_id, goal, mem, state)
         rel = _wrap(float(o.relative_angle))
         if goal.turn and (mem.progress_step == state.step):
             s += c.w_turn * max(0.0, math.cos(rel - TURN_ANGLES[goal.turn]))
@@ -518,7 +576,7 @@ class GroundedPolicy:
         """(score, landmark score) of a Supplementary place reached over the graph (TopoGraph on only)."""
         c = self.config
         lm = self._landmark_score(nid, mem, state)
-        s = lm + self._door_score(nid, mem.goals[mem.k], mem, state) - c.w_remote_distance * self._path_length(state, nid)
+        s = self._place_score(nid, mem, state) - c.w_remote_distance * self._path_length(state, nid)
         if self.switches.visit_info:
             s += c.w_unvisited  # a Supplementary place is unvisited by definition
         return s, lm
@@ -557,7 +615,7 @@ class GroundedPolicy:
         if state.step >= self.config.max_decisions - 1:
             return self._decision("stop", "last allowed decision")
         options = list(state.options)
-        best_option, best_score, best_lm = None, -math.inf, 0.0
+        best_option, best_score, best_lm, best_next = None, -math.inf, 0.0, 0.0
         dead_end = True  # every option visited (VisitInfo on) or blocked
         for o in options:
             sc = self._option_score(o, mem, state)
@@ -566,19 +624,35 @@ class GroundedPolicy:
             blocked = self._blocked(mem, state, o.node_id)
             if not blocked:
                 best_lm = max(best_lm, self._landmark_score(o.node_id, mem, state))
+                best_next = max(best_next, self._match(goal, o.node_id, mem, state))
             if not blocked and not (self.switches.visit_info and o.visited):
                 dead_end = False
         remote = self.remote_candidates(state, mem)
-        if remote and (best_lm <= 0.0 or dead_end):
-            # the next landmark is nowhere in view (or nothing new is adjacent): plan over the graph to the
-            # best Supplementary place -- one that shows an upcoming sub-goal, else the nearest frontier
-            scored = [(*self._remote_score(n, mem, state), n) for n in remote]
-            sc, lm, n = max(scored, key=lambda t: (t[0], -t[2]))
-            if (lm > 0.0 and sc > best_score) or (dead_end and (best_option is None or sc > best_score)):
+        if remote:
+            # plan over the graph (TopoGraph on): to a Supplementary place that shows the next sub-goal when no
+            # option does; out of a wrong branch (room search, and we stand in a room the instruction never
+            # names); or, at a dead end, to the best frontier
+            wrong_branch = self._offplan(state.current, goal, mem, state)
+            scored = [(*self._remote_score(n, mem, state), self._match(goal, n, mem, state), n) for n in remote]
+            if wrong_branch:
+                scored = [t for t in scored if not self._offplan(t[3], goal, mem, state)] or scored
+            sc, lm, nxt, n = max(scored, key=lambda t: (t[0], -t[3]))
+            why = None
+            if best_next < 1.0:  # no option shows the next sub-goal
+                shows = max(scored, key=lambda t: (t[2] >= 1.0, t[0], -t[3]))
+                if shows[2] >= 1.0 and shows[0] > best_score:
+                    sc, lm, nxt, n = shows
+                    why = "a seen place shows it"
+                elif wrong_branch and sc > best_score:
+                    why = "wrong branch (a room the instruction does not name)"
+                elif best_lm <= 0.0 and lm > 0.0 and sc > best_score:
+                    why = "not in view"
+            if why is None and dead_end and (best_option is None or sc > best_score):
+                why = "dead end"
+            if why is not None:
                 mem.remote_tried.add(n)
-                return self._go(mem, state, n, f"sub-goal {mem.k} ({goal.kind} {goal.target}) "
-                                f"{'not in view' if not dead_end else 'dead end'}; plan over the graph to {n} "
-                                f"(score {sc:.2f})")
+                return self._go(mem, state, n, f"sub-goal {mem.k} ({goal.kind} {goal.target}): {why}; "
+                                f"plan over the graph to {n} (score {sc:.2f})")
         if best_option is None:
             return self._decision("stop", "no option to choose")
         return self._go(mem, state, int(best_option.node_id),
