@@ -221,3 +221,31 @@ def test_navigator_passes_label_distances_consistent_with_the_scene():
         for o in st.options:
             assert set(o.label_distances) <= set(o.labels), (o.labels, o.label_distances)
     assert checked >= 2
+
+
+def test_stop_object_a_bit_far_stops_only_when_no_option_gets_nearer():
+    instr = "Walk into the bedroom and stop next to the bed."
+    for nearer, expect_stop in ((2.0, True), (0.8, False)):
+        g = _bedroom_walk()
+        pol = GroundedPolicy()
+        pol.decide(_state(g, instr, 0, 0, [0], [_opt(1, 0, labels=["bed"], room="bedroom")], "hallway",
+                          here={"bed": 4.0}), None)
+        opts = [_opt(2, 0, labels=["bed"], room="bedroom", ld={"bed": nearer}),
+                _opt(3, 90, room="bedroom"), _opt(0, 180, visited=True)]
+        d = pol.decide(_state(g, instr, 1, 1, [0, 1], opts, "bedroom", here={"bed": 2.2}), None)
+        assert (d.action == "stop") == expect_stop, d.thought
+        if not expect_stop:
+            assert d.action == 2
+
+
+def test_room_left_by_the_plan_is_not_re_entered_while_searching():
+    g = TopoGraph(np.zeros(3))
+    g.update(0, [WorldWaypoint(np.array([0.0, 0, 2.0]), 1.0), WorldWaypoint(np.array([-2.0, 0, 0.0]), 0.9)])
+    opts = [_opt(1, 0, labels=["door_frame"], room="office"), _opt(2, 270, labels=["door_frame"], room="hallway")]
+    # standing in the hallway after leaving the office: back into the office is a wrong branch
+    instr = "Exit the office, walk into the bathroom and stop by the sink."
+    assert GroundedPolicy().decide(_state(g, instr, 0, 0, [0], opts, "hallway"), None).action == 2
+    # "the other office" is named again later: entering an office is on the plan
+    instr = "Exit the office, go down the hallway and enter the other office. Stop by the desk."
+    opts = [_opt(1, 0, labels=["door_frame"], room="office"), _opt(2, 270, labels=["window"], room="hallway")]
+    assert GroundedPolicy().decide(_state(g, instr, 0, 0, [0], opts, "hallway"), None).action == 1

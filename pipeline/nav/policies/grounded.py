@@ -284,6 +284,8 @@ class GroundedConfig:
     w_remote_distance: float = 0.3  # per metre of graph path to a non-option target
     stairs_rise: float = 0.15  # metres: an option this much higher/lower is up/down
     stop_near: float = 1.5  # m (horizontal): the stop object is reached when its nearest instance is this close
+    stop_far: float = 2.5  # m: ... or this close and no option is ``stop_gain`` nearer to it
+    stop_gain: float = 0.5  # m
     pass_near: float = 2.5  # m: an object sub-goal ("past the sofa") is met when an instance is this close
     w_approach: float = 1.5  # option/place near the next object/stop landmark: w * (1 - d / approach_range)
     approach_range: float = 4.0  # m
@@ -400,7 +402,12 @@ class GroundedPolicy:
                 if getattr(state, "label_distances", None):
                     # the distances of what the panorama shows: reached when the nearest instance is close
                     d = self._here_distance(goal.target, state)
-                    return d is not None and d <= self.config.stop_near
+                    if d is None or d > self.config.stop_far:
+                        return False
+                    # close enough, or as close as this place gets: no reachable option is nearer to it
+                    return d <= self.config.stop_near or not any(
+                        (mem.node_dist.get(o.node_id, {}).get(goal.target, math.inf) < d - self.config.stop_gain)
+                        and not self._blocked(mem, state, o.node_id) for o in state.options)
                 if goal.target not in labels:
                     return False
                 # a node's labels show what lies at or beyond it along its bearing: keep approaching
@@ -545,7 +552,17 @@ class GroundedPolicy:
     def _offplan(self, nid: int, goal: SubGoal, mem: _Memory, state: "NavigatorState") -> bool:
         """Room search and node ``nid`` lies in a room type the instruction never names (not a connector)."""
         room = mem.node_room.get(nid)
-        return (room is not None and room not in mem.plan_rooms and self._needs_other_room(goal, state))
+        if room is None or not self._needs_other_room(goal, state):
+            return False
+        return room not in mem.plan_rooms or room in self._left_behind(mem)
+
+    @staticmethod
+    def _left_behind(mem: _Memory) -> set[str]:
+        """Rooms the plan has already left (met exit sub-goals) and does not name again later."""
+        left = {g.target for g in mem.goals[:mem.k] if g.kind == "exit" and g.target}
+        ahead = {g.target for g in mem.goals[mem.k:] if g.kind in ("room", "exit") and g.target}
+        ahead |= {g.room for g in mem.goals[mem.k:] if g.kind == "stop" and g.room}
+        return left - ahead - CONNECTOR_ROOMS
 
     def _place_score(self, nid: int, mem: _Memory, state: "NavigatorState") -> float:
         """The terms an option and a far place share: landmarks, room search (doorways, off-plan rooms), approach."""
