@@ -39,14 +39,24 @@ sub-goal and bias the first decision after the previous one is met (and the firs
    stairs, no unmet exit of this room; objects passed / distances only once the final room was
    entered from another one), so sub-goals the labels missed on the way do not keep the agent
    walking -- or at the last allowed decision (``max_decisions``). A stop object is reached when
-   the current node's view showed it and no reachable option ahead (within 60 deg) still shows it
-   (labels see along a bearing, so the agent approaches until it is beside the object); a stop
-   room after one more step into it when an option ahead stays in the room.
+   its nearest instance seen in the panorama is within ``stop_near`` (horizontal metres, the
+   ORACLE label distances ``NavigatorState.label_distances``: the labelled instance's box in the
+   scene), or within ``stop_far`` and no reachable option is ``stop_gain`` nearer to it
+   (``ActionOption.label_distances``); an object sub-goal ("past the sofa") is met when the view
+   showed it or an instance is within ``pass_near``. Without distances (a state that carries
+   none) the bearing rule applies: the current node's view showed it and no reachable option
+   ahead (within 60 deg) still shows it. A stop room after one more step into it when an option
+   ahead stays in the room.
 4. Score each current option: how well its oracle room/labels match the next sub-goals
    (3 / 1.5 / 0.75 for the next three; weakly also a room's typical objects for a room word,
    and the typical room of an object word); **room search** while the next sub-goal lies in
    another room and the option is not in it: ``w_door`` when its view shows a doorway
-   (``door_frame`` / ``door``); the active turn word; a small forward-continuation bias; the
+   (``door_frame`` / ``door``) and ``-w_offplan`` when it lies in a room type the instruction
+   never names (hallways and stair halls are connectors, never off-plan) or in a room the plan
+   has already left and does not name again (a wrong branch); "stair hall" sub-goals also
+   match options that show stairs or lie higher/lower; **approach**: ``w_approach * (1 - d /
+   approach_range)`` for the option's distance ``d`` to the next object / stop landmark; the
+   active turn word; a small forward-continuation bias; the
    blocked penalty; and, **only with VisitInfo on**, +2 for
    unvisited / -2 for visited options (with VisitInfo off the prompt does not say which options
    are visited, so neither the flag nor the trajectory is used, and visited options are
@@ -55,9 +65,13 @@ sub-goal and bias the first decision after the previous one is met (and the firs
    Supplementary places (seen, never visited) that are reachable over the graph, not blocked and
    not chosen before (:meth:`GroundedPolicy.remote_candidates`), scored like an option's landmark
    and room-search terms (+2 unvisited with VisitInfo on) minus ``w_remote_distance`` per metre of
-   graph path. It backtracks there (one decision, several legs) when no current option shows an
-   upcoming sub-goal and a Supplementary place does and outscores the best option, or -- a dead
-   end, known only with VisitInfo on: every option visited or blocked -- to the best frontier
+   graph path. It backtracks there (one decision, several legs) when no current option shows the
+   next sub-goal and (a) a Supplementary place does and outscores the best option ("a seen place
+   shows it": return to the frontier that showed the next room or object), or (b) **wrong
+   branch**: room search while standing in an off-plan room -- it plans to the best on-plan
+   frontier when that outscores the best option (several hops back out of the wrong room), or
+   (c) no option shows any upcoming sub-goal and a Supplementary place does; or -- a dead end,
+   known only with VisitInfo on: every option visited or blocked -- to the best frontier
    place. Without TopoGraph it cannot judge a far place's route, so it only chooses among the
    current options (the Supplementary places stay in the prompt but are not planned to).
 
