@@ -26,6 +26,8 @@ config:
     rows_per_token: 1
     conv_kernel: 5
     attention_band: null
+    attention_dropout: 0.0
+    context_channels: 0
   depth:
     depth_size: 64
     channels:
@@ -50,6 +52,7 @@ config:
     depth_size: 64
     panorama_root: .
     cache_depth: true
+    context: none
   decode:
     k: 5
     nms_rows: 5
@@ -57,3 +60,6 @@ config:
     min_prob: 0.0
     include_first: true
     tie_tol: 0.0001
+    min_score: null
+    min_score_rel: 0.0
+    k_min: 1
