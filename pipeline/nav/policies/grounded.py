@@ -304,6 +304,8 @@ class GroundedConfig:
     w_approach: float = 1.5  # option/place near the next object/stop landmark: w * (1 - d / approach_range)
     approach_range: float = 4.0  # m
     w_offplan: float = 1.5  # room search: penalty for an option in a room type the instruction never names
+    stall_decisions: int = 4  # TopoGraph on: this many decisions without progress while searching for a room ...
+    w_stall: float = 1.5  # ... -> the best seen place in another room is chosen when within this of the best option
     max_decisions: int = 15  # STOP at the last decision the navigator allows
 
 
@@ -638,9 +640,11 @@ class GroundedPolicy:
         self._observe(mem, state)
         self._advance(mem, state)
         goal = mem.goals[mem.k]
-        if mem.k == len(mem.goals) - 1 and self._met(goal, mem, state):
+        if state.step == 0:  # an instruction describes a path: never stop before the first move
+            pass
+        elif mem.k == len(mem.goals) - 1 and self._met(goal, mem, state):
             return self._decision("stop", f"all {len(mem.goals) - 1} sub-goals met and the stop target is here")
-        if self._final_reached(mem, state):
+        elif self._final_reached(mem, state):
             return self._decision("stop", f"final landmark reached at sub-goal {mem.k}/{len(mem.goals) - 1}; "
                                           f"the rest of the plan is consistent with here")
         if state.step >= self.config.max_decisions - 1:
@@ -678,6 +682,16 @@ class GroundedPolicy:
                     why = "wrong branch (a room the instruction does not name)"
                 elif best_lm <= 0.0 and lm > 0.0 and sc > best_score:
                     why = "not in view"
+            stalled = state.step - mem.progress_step >= self.config.stall_decisions
+            if why is None and stalled and self._needs_other_room(goal, state):
+                # the room searched for is not found around here: the best seen place in another (on-plan) room
+                away = [t for t in scored if mem.node_room.get(t[3]) not in (None, state.current_room)
+                        and not self._offplan(t[3], goal, mem, state)]
+                if away:
+                    a = max(away, key=lambda t: (t[0], -t[3]))
+                    if a[0] + self.config.w_stall > best_score:
+                        sc, lm, nxt, n = a
+                        why = f"no progress for {state.step - mem.progress_step} decisions in this room"
             if why is None and dead_end and (best_option is None or sc > best_score):
                 why = "dead end"
             if why is not None:
