@@ -249,3 +249,42 @@ def test_room_left_by_the_plan_is_not_re_entered_while_searching():
     instr = "Exit the office, go down the hallway and enter the other office. Stop by the desk."
     opts = [_opt(1, 0, labels=["door_frame"], room="office"), _opt(2, 270, labels=["window"], room="hallway")]
     assert GroundedPolicy().decide(_state(g, instr, 0, 0, [0], opts, "hallway"), None).action == 1
+
+
+def test_no_stop_before_the_first_move():
+    g = TopoGraph(np.zeros(3))
+    g.update(0, [WorldWaypoint(np.array([0.0, 0, 2.0]), 1.0)])
+    instr = "Follow the hall. Then stop in the hallway."
+    st = _state(g, instr, 0, 0, [0], [_opt(1, 90, room="hallway")], "hallway")
+    assert GroundedPolicy().decide(st, None).action == 1
+    g.update(1, [])
+    st = _state(g, instr, 1, 1, [0, 1], [_opt(0, 270, visited=True, room="hallway")], "hallway")
+    assert GroundedPolicy().decide(st, None).action == "stop"  # a fresh policy at step 1 stops in the hallway
+
+
+def test_stalled_room_search_jumps_to_a_seen_place_in_another_room_with_topograph_only():
+    """Searching for the kitchen, the agent walked 0 -> 1 -> 2 -> 3 -> 4 inside a bedroom the instruction names
+    (no progress for 4 decisions); a hallway place seen at 0 is still unvisited."""
+    instr = "Exit the hallway, go through the bedroom and walk into the kitchen. Stop by the fridge."
+    for sw, far in ((PromptSwitches(), True), (PromptSwitches(topo_graph=False), False)):
+        g = TopoGraph(np.zeros(3))
+        g.update(0, [WorldWaypoint(np.array([0.0, 0, 2.0]), 1.0), WorldWaypoint(np.array([-1.0, 0, 0.0]), 0.9)])
+        pol = GroundedPolicy(sw)
+        pol.decide(_state(g, instr, 0, 0, [0], [_opt(1, 0, labels=["bed"], room="bedroom"),
+                                                 _opt(2, 270, labels=["door_frame"], room="hallway")], "hallway", sw),
+                   None)  # -> 1 (leaves the hallway into the bedroom: two sub-goals met)
+        cur, pos = 1, np.array([0.0, 0, 2.0])
+        for step in range(1, 6):
+            nxt = pos + np.array([0.7 * (-1) ** (step + 1), 0, 0.3])  # zig-zag through the bedroom
+            g.update(cur, [WorldWaypoint(nxt, 1.0)])
+            new = max(g.nodes)
+            opts = [_opt(new, 0, labels=["wardrobe"], room="bedroom"), _opt(cur - 1 if cur > 1 else 0, 180, visited=True,
+                                                                             room="bedroom")]
+            d = pol.decide(_state(g, instr, step, cur, list(range(cur + 1)), opts, "bedroom", sw), None)
+            if d.action != new:
+                break
+            cur, pos = new, nxt
+        if far:
+            assert d.action == 2 and "no progress" in d.thought, d.thought
+        else:
+            assert d.action == new  # deeper into the bedroom: no far place without the graph

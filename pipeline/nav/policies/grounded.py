@@ -33,7 +33,7 @@ sub-goal and bias the first decision after the previous one is met (and the firs
    position; without this the agent walks into the same wall until the budget ends).
 2. Update progress: the current node's room (``state.current_room``) and the objects its view
    showed satisfy sub-goals in order; soft sub-goals are skipped when the next hard one is met.
-3. STOP when every sub-goal is met (the final landmark/room is reached), by the **final-landmark
+3. Never STOP at the first decision (an instruction describes a path). STOP when every sub-goal is met (the final landmark/room is reached), by the **final-landmark
    shortcut** -- the stop landmark (in the final room: the stop clause's room, else the last room
    sub-goal's) is here and the unmet rest of the plan is consistent with standing here (no unmet
    stairs, no unmet exit of this room; objects passed / distances only once the final room was
@@ -70,7 +70,10 @@ sub-goal and bias the first decision after the previous one is met (and the firs
    shows it": return to the frontier that showed the next room or object), or (b) **wrong
    branch**: room search while standing in an off-plan room -- it plans to the best on-plan
    frontier when that outscores the best option (several hops back out of the wrong room), or
-   (c) no option shows any upcoming sub-goal and a Supplementary place does; or -- a dead end,
+   (c) no option shows any upcoming sub-goal and a Supplementary place does; or (d) **stalled**
+   room search: ``stall_decisions`` decisions without progress, the best Supplementary place in
+   another on-plan room than the one stood in, when it scores within ``w_stall`` of the best
+   option (the room searched around here is exhausted); or -- a dead end,
    known only with VisitInfo on: every option visited or blocked -- to the best frontier
    place. Without TopoGraph it cannot judge a far place's route, so it only chooses among the
    current options (the Supplementary places stay in the prompt but are not planned to).
