@@ -124,9 +124,9 @@ def main(argv: list[str] | None = None) -> None:
                 cfg = dataclasses.replace(base, epochs=epochs, csv_dir=str(root / "csv"),
                                           data=dataclasses.replace(base.data, panorama_root=str(pano_root)))
                 if args.tiny:
-                    cfg = dataclasses.replace(cfg, obstacle=dataclasses.replace(cfg.obstacle, d_model=16, heads=2, ff=32),
-                                              depth=dataclasses.replace(cfg.depth, depth_size=16, d_model=16, heads=2, ff=32),
-                                              data=dataclasses.replace(cfg.data, depth_size=16, panorama_root=str(pano_root)))
+                    from benchmarks.bench_seeds import tiny_config
+
+                    cfg = tiny_config(cfg)
                 t0 = time.perf_counter()
                 res = train_predictor(cfg, table, val, root / "models" / f"{v}_{n}", f"sqlite:///{root / 'mlflow.db'}",
                                       f"data_scale:{v}:{n}")

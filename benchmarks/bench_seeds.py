@@ -20,6 +20,7 @@ import os
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -49,6 +50,13 @@ def _tiny_tables(root: Path) -> tuple[Path, Path]:
         write_waypoint_table(path, recs)
         out.append(path)
     return out[0], out[1]
+
+
+def tiny_config(cfg: Any) -> Any:
+    """A training config shrunk for the ``--tiny`` smoke checks (16-wide models, 16 px depth)."""
+    return dataclasses.replace(cfg, obstacle=dataclasses.replace(cfg.obstacle, d_model=16, heads=2, ff=32),
+                               depth=dataclasses.replace(cfg.depth, depth_size=16, d_model=16, heads=2, ff=32),
+                               data=dataclasses.replace(cfg.data, depth_size=16))
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -95,9 +103,7 @@ def main(argv: list[str] | None = None) -> None:
                 cfg = dataclasses.replace(base, seed=seed, epochs=epochs, csv_dir=str(root / "csv"),
                                           data=dataclasses.replace(base.data, panorama_root=str(pano_root)))
                 if args.tiny:
-                    cfg = dataclasses.replace(cfg, obstacle=dataclasses.replace(cfg.obstacle, d_model=16, heads=2, ff=32),
-                                              depth=dataclasses.replace(cfg.depth, depth_size=16, d_model=16, heads=2, ff=32),
-                                              data=dataclasses.replace(cfg.data, depth_size=16))
+                    cfg = tiny_config(cfg)
                 t0 = time.perf_counter()
                 res = train_predictor(cfg, train, val, root / "models" / f"{v}_{seed}", f"sqlite:///{root / 'mlflow.db'}",
                                       f"seeds:{v}:{seed}")
