@@ -30,6 +30,7 @@ import numpy as np
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from benchmarks.bench_seeds import bench_tables, tiny_config
 from pipeline.evaluate_model import BootstrapConfig, evaluate_model
 from pipeline.io import write_json
 from pipeline.metrics.waypoint import HEADLINE_KEYS
@@ -106,12 +107,7 @@ def main(argv: list[str] | None = None) -> None:
     results: dict[str, list[dict]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
-        train, val, pano_root = Path(args.train), Path(args.val), Path(".")
-        if args.tiny:
-            from benchmarks.bench_seeds import _tiny_tables
-
-            train, val = _tiny_tables(root)
-            pano_root = root
+        train, val, pano_root = bench_tables(args, root)
         scene_ids = read_waypoint_table(train)["scene_id"].to_pylist()
         subsets = nested_scene_subsets(scene_ids, sorted(args.houses), derived_seed(global_seed(params), "data_scale"))
         for v in args.variants:
@@ -124,8 +120,6 @@ def main(argv: list[str] | None = None) -> None:
                 cfg = dataclasses.replace(base, epochs=epochs, csv_dir=str(root / "csv"),
                                           data=dataclasses.replace(base.data, panorama_root=str(pano_root)))
                 if args.tiny:
-                    from benchmarks.bench_seeds import tiny_config
-
                     cfg = tiny_config(cfg)
                 t0 = time.perf_counter()
                 res = train_predictor(cfg, table, val, root / "models" / f"{v}_{n}", f"sqlite:///{root / 'mlflow.db'}",

@@ -52,6 +52,15 @@ def _tiny_tables(root: Path) -> tuple[Path, Path]:
     return out[0], out[1]
 
 
+def bench_tables(args: argparse.Namespace, root: Path) -> tuple[Path, Path, Path]:
+    """(train table, val table, panorama root): ``--train`` / ``--val`` and the repository, or with
+    ``--tiny`` small synthetic tables written under ``root``."""
+    if args.tiny:
+        train, val = _tiny_tables(root)
+        return train, val, root
+    return Path(args.train), Path(args.val), Path(".")
+
+
 def tiny_config(cfg: Any) -> Any:
     """A training config shrunk for the ``--tiny`` smoke checks (16-wide models, 16 px depth)."""
     return dataclasses.replace(cfg, obstacle=dataclasses.replace(cfg.obstacle, d_model=16, heads=2, ff=32),
@@ -88,10 +97,7 @@ def main(argv: list[str] | None = None) -> None:
             done = {(v, r["seed"]): r for v, x in old.get("variants", {}).items() for r in x["runs"]}
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
-        train, val, pano_root = Path(args.train), Path(args.val), Path(".")
-        if args.tiny:
-            train, val = _tiny_tables(root)
-            pano_root = root
+        train, val, pano_root = bench_tables(args, root)
         for v in variants:
             base = variant_config(params, v)
             epochs = 1 if args.tiny else (args.epochs or base.epochs)
