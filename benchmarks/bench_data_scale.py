@@ -13,14 +13,23 @@ The default training table has 24 houses, so sizes above 24 need a larger table:
 ``dvc exp run -S scenes.count=<n>`` (or a work folder) and pass ``--train``; the script refuses a
 size larger than the table rather than repeating houses.
 
+Every finished point is written to ``--out`` at once; ``--resume`` keeps the points already there
+(same tables, epochs and subsets), so an interrupted run loses at most the point in progress.
+``--panorama-root`` is the folder the tables' panorama paths are relative to (the depth variant
+reads the panoramas; a table built in a work clone needs the clone's root). ``--build-cost`` embeds
+a ``benchmarks/bench_build_cost.py`` JSON of the same table's build (render seconds per house);
+``--not-run`` records sizes left out and predicts their cost from the measured per-house seconds.
+
 Usage: ``python -m benchmarks.bench_data_scale [--houses 6 12 24] [--variants obstacle_gradient depth]
-[--train data/waypoints/train.parquet] [--epochs N] [--tiny]``
+[--train data/waypoints/train.parquet] [--panorama-root DIR] [--build-cost JSON] [--not-run 192]
+[--epochs N] [--resume] [--tiny]``
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import os
 import tempfile
 import time
@@ -62,6 +71,33 @@ def subset_table(train: Path, scenes: list[str], out: Path) -> int:
     return sub.num_rows
 
 
+def resumable_points(old: dict, args: argparse.Namespace, subsets: dict[int, list[str]],
+                     epochs: dict[str, int]) -> dict[tuple[str, int], dict]:
+    """{(variant, houses): point} of a previous report that may be kept: same tables and smoke flag,
+    the same subset of that size and the variant's epochs (a point trained otherwise is dropped)."""
+    if (old.get("train"), old.get("val"), old.get("tiny_smoke_check")) != (str(args.train), str(args.val), bool(args.tiny)):
+        return {}
+    old_subsets = old.get("subsets", {})
+    return {(v, p["houses"]): p for v, points in old.get("variants", {}).items() for p in points
+            if p["houses"] in subsets and old_subsets.get(str(p["houses"])) == subsets[p["houses"]]
+            and p.get("epochs") == epochs.get(v)}
+
+
+def predicted_cost(results: dict[str, list[dict]], build: dict | None, sizes: list[int], val_houses: int) -> dict:
+    """Predicted seconds of sizes not run: training = the largest run point's seconds per house x
+    houses, per variant; building = the measured build seconds per house x (houses + val houses).
+    A linear extrapolation (epoch cost grows with rows), labelled as a prediction."""
+    out: dict[str, dict] = {}
+    for n in sizes:
+        row: dict = {"reason": "not run: over the session's time budget; cost predicted from this run",
+                     "train_seconds_predicted": {v: round(max(pts, key=lambda p: p["houses"])["train_seconds_per_house"] * n, 0)
+                                                 for v, pts in results.items() if pts}}
+        if build:
+            row["build_seconds_predicted"] = round(build["seconds_per_house"]["build_total"] * (n + val_houses), 0)
+        out[str(n)] = row
+    return out
+
+
 def plot_curve(results: dict[str, list[dict]], out: Path) -> None:
     import matplotlib
 
@@ -95,6 +131,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--variants", nargs="+", default=["obstacle_gradient", "depth"])
     ap.add_argument("--train", default="data/waypoints/train.parquet")
     ap.add_argument("--val", default="data/waypoints/val_unseen.parquet")
+    ap.add_argument("--panorama-root", default=None, help="root of the tables' panorama paths (default: the repository)")
+    ap.add_argument("--build-cost", default=None, help="a bench_build_cost JSON of the --train table's build, embedded")
+    ap.add_argument("--not-run", type=int, nargs="*", default=[], help="sizes left out (their cost is predicted)")
+    ap.add_argument("--resume", action="store_true", help="keep the points already in --out (same tables, epochs, subsets)")
     ap.add_argument("--epochs", type=int, default=None, help="default: train.common.epochs")
     ap.add_argument("--n-boot", type=int, default=1000)
     ap.add_argument("--tiny", action="store_true", help="smoke check on small synthetic tables, 1 epoch")
@@ -104,20 +144,32 @@ def main(argv: list[str] | None = None) -> None:
     os.environ.setdefault("OWP_NO_PROGRESS", "1")
     params = stage_params()
     decode = build(DecodeConfig, section(params, "evaluate").get("decode", {}), "evaluate.decode")
+    build_cost = json.loads(Path(args.build_cost).read_text()) if args.build_cost else None
+    epochs = {v: 1 if args.tiny else (args.epochs or variant_config(params, v).epochs) for v in args.variants}
     results: dict[str, list[dict]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         train, val, pano_root = bench_tables(args, root)
+        if args.panorama_root and not args.tiny:
+            pano_root = Path(args.panorama_root)
         scene_ids = read_waypoint_table(train)["scene_id"].to_pylist()
+        val_houses = len(set(read_waypoint_table(val)["scene_id"].to_pylist()))
         subsets = nested_scene_subsets(scene_ids, sorted(args.houses), derived_seed(global_seed(params), "data_scale"))
+        done = {}
+        if args.resume and Path(args.out).is_file():
+            done = resumable_points(json.loads(Path(args.out).read_text()), args, subsets, epochs)
+        extra = {"build_cost": build_cost, "not_run": {}}
         for v in args.variants:
             base = variant_config(params, v)
-            epochs = 1 if args.tiny else (args.epochs or base.epochs)
             points = []
             for n, scenes in subsets.items():
+                if (v, n) in done:
+                    points.append(done[(v, n)])
+                    results[v] = points
+                    continue
                 table = root / "tables" / f"train_{n}.parquet"
                 rows = subset_table(train, scenes, table)
-                cfg = dataclasses.replace(base, epochs=epochs, csv_dir=str(root / "csv"),
+                cfg = dataclasses.replace(base, epochs=epochs[v], csv_dir=str(root / "csv"),
                                           data=dataclasses.replace(base.data, panorama_root=str(pano_root)))
                 if args.tiny:
                     cfg = tiny_config(cfg)
@@ -127,25 +179,28 @@ def main(argv: list[str] | None = None) -> None:
                 seconds = time.perf_counter() - t0
                 m = evaluate_model(res["best_ckpt"], val, decode=decode, boot=BootstrapConfig(n_boot=args.n_boot),
                                    panorama_root=pano_root)
-                points.append({"houses": n, "train_nodes": rows, "train_seconds": round(seconds, 1),
+                points.append({"houses": n, "epochs": epochs[v], "train_nodes": rows, "train_seconds": round(seconds, 1),
                                "train_seconds_per_house": round(seconds / n, 2), "best_epoch": res["metrics"].get("epoch"),
                                **{k: m[k] for k in HEADLINE_KEYS},
                                "ci": {k: [m["ci_cluster"][k]["low"], m["ci_cluster"][k]["high"]] for k in HEADLINE_KEYS},
                                "ci_unit": m["cluster_unit"]})
                 results[v] = points
-                write_json(Path(args.out), _report(args, decode, subsets, results, complete=False))
-                print(v, n, {k: round(float(m[k]), 3) for k in HEADLINE_KEYS}, f"{seconds:.0f} s")
-    write_json(Path(args.out), _report(args, decode, subsets, results, complete=True))
+                write_json(Path(args.out), _report(args, decode, subsets, results, complete=False, **extra))
+                print(v, n, {k: round(float(m[k]), 3) for k in HEADLINE_KEYS}, f"{seconds:.0f} s", flush=True)
+    extra["not_run"] = predicted_cost(results, build_cost, args.not_run, val_houses)
+    write_json(Path(args.out), _report(args, decode, subsets, results, complete=True, **extra))
     plot_curve(results, Path(args.figure))
 
 
 def _report(args: argparse.Namespace, decode: DecodeConfig, subsets: dict[int, list[str]], results: dict,
-            complete: bool) -> dict:
+            complete: bool, build_cost: dict | None, not_run: dict) -> dict:
     import torch
 
     return {"tiny_smoke_check": bool(args.tiny), "train": str(args.train), "val": str(args.val),
+            "panorama_root": str(args.panorama_root or "."),
             "decode": dataclasses.asdict(decode), "subsets": {str(k): v for k, v in subsets.items()},
             "variants": results, "complete": complete, "torch_threads": torch.get_num_threads(),
+            "build_cost": build_cost, "not_run": not_run,
             "note": "nested seeded subsets of the training houses; val table fixed; CIs: scene bootstrap; "
                     "seconds on a shared machine (compare within this run)"}
 

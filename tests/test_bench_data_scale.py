@@ -16,3 +16,70 @@ def test_subsets_are_nested_seeded_and_bounded() -> None:
     assert a[6] != nested_scene_subsets(ids, [6], seed=8)[6]
     with pytest.raises(SystemExit, match="24 houses"):
         nested_scene_subsets(ids, [48], seed=7)
+
+
+def _args(**kw):
+    import argparse
+
+    base = {"train": "t.parquet", "val": "v.parquet", "tiny": False}
+    return argparse.Namespace(**{**base, **kw})
+
+
+def _point(n: int, epochs: int = 30, per_house: float = 10.0) -> dict:
+    return {"houses": n, "epochs": epochs, "train_seconds_per_house": per_house, "pct_open": 0.5}
+
+
+def test_resume_keeps_only_points_of_the_same_tables_subsets_and_epochs() -> None:
+    from benchmarks.bench_data_scale import resumable_points
+
+    subsets = {24: ["a", "b"], 48: ["a", "b", "c"]}
+    old = {"train": "t.parquet", "val": "v.parquet", "tiny_smoke_check": False,
+           "subsets": {"24": ["a", "b"], "48": ["a", "b", "d"]},
+           "variants": {"depth": [_point(24), _point(48)], "obstacle_gradient": [_point(24, epochs=1)]}}
+    kept = resumable_points(old, _args(), subsets, {"depth": 30, "obstacle_gradient": 30})
+    assert set(kept) == {("depth", 24)}  # 48 had other houses; obstacle_gradient other epochs
+    assert resumable_points(old, _args(train="other.parquet"), subsets, {"depth": 30}) == {}
+    assert resumable_points(old, _args(tiny=True), subsets, {"depth": 30}) == {}
+
+
+def test_predicted_cost_scales_the_largest_points_seconds_per_house() -> None:
+    from benchmarks.bench_data_scale import predicted_cost
+
+    results = {"depth": [_point(24, per_house=20.0), _point(96, per_house=25.0)], "obstacle_gradient": [_point(24, per_house=8.0)]}
+    build = {"seconds_per_house": {"build_total": 12.0}}
+    got = predicted_cost(results, build, [192], val_houses=6)["192"]
+    assert got["train_seconds_predicted"] == {"depth": 4800.0, "obstacle_gradient": 1536.0}
+    assert got["build_seconds_predicted"] == 12.0 * 198
+    assert "build_seconds_predicted" not in predicted_cost(results, None, [192], val_houses=6)["192"]
+
+
+def test_build_cost_per_house_splits_render_from_the_rest() -> None:
+    from benchmarks.bench_build_cost import per_house
+
+    got = per_house({"scenes": 10.0, "render": 300.0, "waypoints": 90.0}, houses=10)
+    assert got == {"scenes": 1.0, "render": 30.0, "waypoints": 9.0, "render_total": 30.0, "build_total": 40.0}
+    with pytest.raises(ValueError):
+        per_house({"render": 1.0}, houses=0)
+
+
+@pytest.mark.slow
+def test_tiny_run_writes_points_and_resume_does_not_retrain(tmp_path, monkeypatch) -> None:
+    import json
+
+    import pipeline.model.train as train_mod
+    from benchmarks.bench_data_scale import main
+
+    out, fig = tmp_path / "scale.json", tmp_path / "scale.png"
+    argv = ["--tiny", "--houses", "1", "2", "--variants", "obstacle_gradient", "--n-boot", "10",
+            "--not-run", "4", "--out", str(out), "--figure", str(fig)]
+    main(argv)
+    first = json.loads(out.read_text())
+    assert first["complete"] and [p["houses"] for p in first["variants"]["obstacle_gradient"]] == [1, 2]
+    assert first["not_run"]["4"]["train_seconds_predicted"]["obstacle_gradient"] > 0
+
+    def no_training(*a, **k):
+        raise AssertionError("a kept point was retrained")
+
+    monkeypatch.setattr(train_mod, "train_predictor", no_training)
+    main(argv + ["--resume"])
+    assert json.loads(out.read_text())["variants"] == first["variants"]
