@@ -35,7 +35,7 @@ from pipeline.model.decoding import DecodeConfig
 from pipeline.predictions import NodePrediction, predictions_from_logits
 
 MODEL_SUFFIXES = (".ckpt", ".onnx", ".pt2")
-LOWER_IS_BETTER = ("delta_abs", "chamfer", "hausdorff")  # a verdict "<row> higher" on these is the worse row
+LOWER_IS_BETTER = ("delta_abs", "chamfer", "hausdorff")  # on these a negative a - b means a is better
 REFERENCE = "reference"
 
 
@@ -180,6 +180,15 @@ def headline(m: Mapping[str, Any], ci_keys: Sequence[str] = HEADLINE_KEYS) -> di
     return out
 
 
+def difference_verdict(a: str, b: str, key: str, low: float, high: float) -> str:
+    """``'tie'`` when the CI of ``a - b`` contains 0 (or is undefined), else ``'<row> better'``
+    naming the better row: the higher one, or the lower one for :data:`LOWER_IS_BETTER` metrics."""
+    if math.isnan(low) or low <= 0.0 <= high:
+        return "tie"
+    a_larger = low > 0
+    return f"{a if a_larger != (key in LOWER_IS_BETTER) else b} better"
+
+
 def paired_differences(scored: Mapping[str, Scored], pairs: Sequence[tuple[str, str]], arrays: Mapping[str, Any],
                        boot: BootstrapConfig, seed: int, keys: Sequence[str] = ("pct_open", "avg_score")) -> dict:
     """Cluster-bootstrap CIs of ``a - b`` for row pairs (a claim holds only if its CI excludes 0)."""
@@ -192,8 +201,7 @@ def paired_differences(scored: Mapping[str, Scored], pairs: Sequence[tuple[str, 
         for k in keys:
             est, lo, hi = bootstrap_difference(scored[a].contributions, scored[b].contributions, k, scenes,
                                                boot.n_boot, seed, boot.level)
-            verdict = "tie" if (math.isnan(lo) or lo <= 0.0 <= hi) else (f"{a} higher" if lo > 0 else f"{b} higher")
-            row[k] = {"difference": est, "low": lo, "high": hi, "verdict": verdict}
+            row[k] = {"difference": est, "low": lo, "high": hi, "verdict": difference_verdict(a, b, k, lo, hi)}
         out[f"{a} - {b}"] = row
     return out
 

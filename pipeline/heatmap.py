@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any, Callable, Collection, Iterable, Mapping
 
 import numpy as np
 from scipy.ndimage import gaussian_filter
@@ -216,8 +216,9 @@ def scene_ground_truth(
     collision_fn: CollisionFn,
     headings: Mapping[str, float] | float = 0.0,
     config: HeatmapConfig = HeatmapConfig(),
+    only: Collection[str] | None = None,
 ) -> tuple[dict[str, GroundTruth], dict[str, str]]:
-    """Ground truth of every connected node of one scene graph.
+    """Ground truth of every connected node of one scene graph (or of the nodes in ``only``).
 
     ``graph``: ``{"nodes": {id: [x, y, z]}, "edges": {edge_id: {"nodes": [a, b]}} or [(a, b)]}``
     (world y-up), or an object with such ``nodes`` / ``edges`` attributes
@@ -225,7 +226,8 @@ def scene_ground_truth(
     row headings ``heading + k * 3 deg`` (e.g. ``NavigabilityModel.first_collision_distance``).
     ``headings`` is one heading for all nodes (DC-VLN: 0) or a per-node mapping. Nodes without
     edges are not samples (as in DC-VLN). Returns (kept, dropped) dicts keyed by node id, in
-    DC-VLN node order; ``dropped`` maps node id to its reason.
+    DC-VLN node order; ``dropped`` maps node id to its reason. ``only`` (None = all) restricts
+    both to those node ids (e.g. the rendered ones); their neighbours still come from the whole graph.
     """
     if isinstance(graph, Mapping):
         nodes, edges = graph["nodes"], graph["edges"]
@@ -234,6 +236,8 @@ def scene_ground_truth(
     kept: dict[str, GroundTruth] = {}
     dropped: dict[str, str] = {}
     for node_id, neighbours in connectivity(edges).items():
+        if only is not None and node_id not in only:
+            continue
         missing = [n for n in [node_id, *neighbours] if n not in nodes]
         if missing:
             raise ValueError(f"graph edge refers to unknown node(s) {missing}")

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 
+from pipeline.evaluate_model import difference_verdict
 from pipeline.evaluate_model import main as evaluate_main
 from pipeline.io import InputError
 from pipeline.metrics.waypoint import HEADLINE_KEYS
@@ -120,3 +121,13 @@ def test_bad_model_argument_names_the_file(workspace: Path) -> None:
         evaluate_main(["--model", "weights.bin", "--table", str(table), "--out", "x.json"])
     with pytest.raises(InputError, match="checkpoint not found"):
         evaluate_main(["--model", "models/nope/best.ckpt", "--table", str(table), "--out", "x.json"])
+
+
+def test_difference_verdict_names_the_better_row():
+    """a - b > 0 outside the CI: a is better on %Open but worse on |Δ| (lower is better)."""
+    assert difference_verdict("ours", "depth", "pct_open", 1.0, 3.0) == "ours better"
+    assert difference_verdict("ours", "depth", "pct_open", -3.0, -1.0) == "depth better"
+    assert difference_verdict("ours", "depth", "delta_abs", 0.2, 0.5) == "depth better"
+    assert difference_verdict("ours", "depth", "hausdorff", -0.2, -0.1) == "ours better"
+    assert difference_verdict("ours", "depth", "avg_score", -0.1, 0.2) == "tie"
+    assert difference_verdict("ours", "depth", "avg_score", float("nan"), float("nan")) == "tie"

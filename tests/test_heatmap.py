@@ -181,6 +181,26 @@ def test_scene_driver_headings_and_drops() -> None:
     assert connectivity([("a", "b"), ("a", "c")]) == {"a": ["b", "c"], "b": ["a"], "c": ["a"]}
 
 
+def test_scene_driver_only_restricts_to_given_nodes() -> None:
+    """``only`` computes the listed nodes (neighbours from the whole graph), the same as the full run."""
+    graph = {
+        "nodes": {"a": [0.0, 0.0, 0.0], "b": [0.0, 0.0, 1.8], "c": [1.5, 0.0, 0.0], "d": [5, 0, 5]},
+        "edges": {"e0": {"nodes": ["a", "b"]}, "e1": {"nodes": ["a", "c"]}, "e2": {"nodes": ["b", "c"]}},
+    }
+    seen: list[float] = []
+
+    def no_collisions(origin: np.ndarray, headings: np.ndarray) -> np.ndarray:
+        seen.append(float(origin[2]))
+        return np.full(len(headings), np.inf)
+
+    full, _ = scene_ground_truth(graph, no_collisions)
+    seen.clear()
+    part, dropped = scene_ground_truth(graph, no_collisions, only={"b", "d"})
+    assert list(part) == ["b"] and not dropped and seen == [1.8]  # d has no edge; a, c never computed
+    np.testing.assert_array_equal(part["b"].target, full["b"].target)
+    assert len(part["b"].target_positions) == 2  # neighbours a and c, outside the subset
+
+
 @pytest.fixture(scope="module")
 def real_graphs(shared_data) -> dict[str, dict]:  # noqa: ANN001
     folder = shared_data / "dcvln_graphs"

@@ -73,11 +73,10 @@ def scene_records(entry, graph, split: str, stage: WaypointsStage):
     pano = str(panorama_path("data/panoramas", entry.scene_id))
     recorded = panorama_headings(pano)
     index = {n: i for i, n in enumerate(recorded)}  # position of each node in the panorama file
-    # Ground truth at the heading each panorama was rendered at; nodes without a panorama
-    # (render.max_nodes_per_scene) get a placeholder heading and are dropped just below.
-    headings = {n: recorded.get(n, 0.0) for n in graph.nodes}
-    kept, dropped = scene_ground_truth(graph, nav.first_collision_distance, headings, stage.heatmap)
-    kept = {n: gt for n, gt in kept.items() if n in maps and n in recorded}
+    # Ground truth at the heading each panorama was rendered at, for the rendered nodes only
+    # (render.max_nodes_per_scene may sample them).
+    kept, dropped = scene_ground_truth(graph, nav.first_collision_distance, recorded, stage.heatmap, only=recorded)
+    kept = {n: gt for n, gt in kept.items() if n in maps}
     counters = _new_counters()
     records, samples = [], []
     for node_id, gt in kept.items():
