@@ -186,6 +186,7 @@ def main(argv: list[str] | None = None) -> None:
                                "ci_unit": m["cluster_unit"]})
                 results[v] = points
                 write_json(Path(args.out), _report(args, decode, subsets, results, complete=False, **extra))
+                plot_curve(results, Path(args.figure))  # the partial curve survives an interrupted run too
                 print(v, n, {k: round(float(m[k]), 3) for k in HEADLINE_KEYS}, f"{seconds:.0f} s", flush=True)
     extra["not_run"] = predicted_cost(results, build_cost, args.not_run, val_houses)
     write_json(Path(args.out), _report(args, decode, subsets, results, complete=True, **extra))
