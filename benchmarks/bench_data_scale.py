@@ -98,6 +98,38 @@ def predicted_cost(results: dict[str, list[dict]], build: dict | None, sizes: li
     return out
 
 
+def size_pairs(sizes: list[int]) -> list[tuple[int, int]]:
+    """(larger, smaller) house counts to compare: each size with the next smaller, and the largest
+    with the smallest."""
+    sizes = sorted(set(sizes))
+    pairs = [(b, a) for a, b in zip(sizes, sizes[1:])]
+    if len(sizes) > 2:
+        pairs.append((sizes[-1], sizes[0]))
+    return pairs
+
+
+def size_differences(points: list[dict], val: Path, decode: DecodeConfig, boot: BootstrapConfig,
+                     panorama_root: Path) -> dict:
+    """Paired scene-bootstrap CIs of (more houses - fewer houses) for %Open and Avg_Score, from the
+    points' kept best checkpoints scored on the same val nodes (evaluate stage's code); a tie when
+    the interval contains 0. Points whose checkpoint is gone are left out."""
+    from pipeline.evaluate_model import model_logits, paired_differences, score_logits
+    from pipeline.waypoint_table import load_waypoint_arrays
+
+    arrays = load_waypoint_arrays(val)
+    scored = {}
+    for p in points:
+        ckpt = p.get("best_ckpt")
+        if not ckpt or not Path(ckpt).is_file():
+            continue
+        logits, kind = model_logits(ckpt, arrays, "gradient", 64, panorama_root)
+        mask_key = None if kind == "depth" else f"obstacle_{kind}"
+        key = f"{p['houses']} houses"
+        scored[key] = score_logits(key, key, arrays, logits, mask_key, decode, boot, 0)
+    pairs = [(f"{a} houses", f"{b} houses") for a, b in size_pairs([p["houses"] for p in points])]
+    return paired_differences(scored, pairs, arrays, boot, 0)
+
+
 def plot_curve(results: dict[str, list[dict]], out: Path) -> None:
     import matplotlib
 
@@ -134,6 +166,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--panorama-root", default=None, help="root of the tables' panorama paths (default: the repository)")
     ap.add_argument("--build-cost", default=None, help="a bench_build_cost JSON of the --train table's build, embedded")
     ap.add_argument("--not-run", type=int, nargs="*", default=[], help="sizes left out (their cost is predicted)")
+    ap.add_argument("--models-dir", default=None,
+                    help="keep the best checkpoints here (needed for the paired size differences after --resume); default: a temp folder")
     ap.add_argument("--resume", action="store_true", help="keep the points already in --out (same tables, epochs, subsets)")
     ap.add_argument("--epochs", type=int, default=None, help="default: train.common.epochs")
     ap.add_argument("--n-boot", type=int, default=1000)
@@ -174,7 +208,8 @@ def main(argv: list[str] | None = None) -> None:
                 if args.tiny:
                     cfg = tiny_config(cfg)
                 t0 = time.perf_counter()
-                res = train_predictor(cfg, table, val, root / "models" / f"{v}_{n}", f"sqlite:///{root / 'mlflow.db'}",
+                models = Path(args.models_dir) if args.models_dir else root / "models"
+                res = train_predictor(cfg, table, val, models / f"{v}_{n}", f"sqlite:///{root / 'mlflow.db'}",
                                       f"data_scale:{v}:{n}")
                 seconds = time.perf_counter() - t0
                 m = evaluate_model(res["best_ckpt"], val, decode=decode, boot=BootstrapConfig(n_boot=args.n_boot),
@@ -183,25 +218,27 @@ def main(argv: list[str] | None = None) -> None:
                                "train_seconds_per_house": round(seconds / n, 2), "best_epoch": res["metrics"].get("epoch"),
                                **{k: m[k] for k in HEADLINE_KEYS},
                                "ci": {k: [m["ci_cluster"][k]["low"], m["ci_cluster"][k]["high"]] for k in HEADLINE_KEYS},
-                               "ci_unit": m["cluster_unit"]})
+                               "ci_unit": m["cluster_unit"], "best_ckpt": str(res["best_ckpt"])})
                 results[v] = points
                 write_json(Path(args.out), _report(args, decode, subsets, results, complete=False, **extra))
                 plot_curve(results, Path(args.figure))  # the partial curve survives an interrupted run too
                 print(v, n, {k: round(float(m[k]), 3) for k in HEADLINE_KEYS}, f"{seconds:.0f} s", flush=True)
+        extra["size_differences"] = {v: size_differences(pts, val, decode, BootstrapConfig(n_boot=args.n_boot), pano_root)
+                                     for v, pts in results.items()}
     extra["not_run"] = predicted_cost(results, build_cost, args.not_run, val_houses)
     write_json(Path(args.out), _report(args, decode, subsets, results, complete=True, **extra))
     plot_curve(results, Path(args.figure))
 
 
 def _report(args: argparse.Namespace, decode: DecodeConfig, subsets: dict[int, list[str]], results: dict,
-            complete: bool, build_cost: dict | None, not_run: dict) -> dict:
+            complete: bool, build_cost: dict | None, not_run: dict, size_differences: dict | None = None) -> dict:
     import torch
 
     return {"tiny_smoke_check": bool(args.tiny), "train": str(args.train), "val": str(args.val),
             "panorama_root": str(args.panorama_root or "."),
             "decode": dataclasses.asdict(decode), "subsets": {str(k): v for k, v in subsets.items()},
             "variants": results, "complete": complete, "torch_threads": torch.get_num_threads(),
-            "build_cost": build_cost, "not_run": not_run,
+            "build_cost": build_cost, "not_run": not_run, "size_differences": size_differences or {},
             "note": "nested seeded subsets of the training houses; val table fixed; CIs: scene bootstrap; "
                     "seconds on a shared machine (compare within this run)"}
 

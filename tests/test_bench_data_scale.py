@@ -76,6 +76,8 @@ def test_tiny_run_writes_points_and_resume_does_not_retrain(tmp_path, monkeypatc
     first = json.loads(out.read_text())
     assert first["complete"] and [p["houses"] for p in first["variants"]["obstacle_gradient"]] == [1, 2]
     assert first["not_run"]["4"]["train_seconds_predicted"]["obstacle_gradient"] > 0
+    diff = first["size_differences"]["obstacle_gradient"]["2 houses - 1 houses"]["pct_open"]
+    assert diff["low"] <= diff["difference"] <= diff["high"]
 
     def no_training(*a, **k):
         raise AssertionError("a kept point was retrained")
@@ -83,3 +85,11 @@ def test_tiny_run_writes_points_and_resume_does_not_retrain(tmp_path, monkeypatc
     monkeypatch.setattr(train_mod, "train_predictor", no_training)
     main(argv + ["--resume"])
     assert json.loads(out.read_text())["variants"] == first["variants"]
+
+
+def test_size_pairs_compare_neighbours_and_the_extremes() -> None:
+    from benchmarks.bench_data_scale import size_pairs
+
+    assert size_pairs([96, 24, 48]) == [(48, 24), (96, 48), (96, 24)]
+    assert size_pairs([24, 48]) == [(48, 24)]
+    assert size_pairs([24]) == []
