@@ -82,6 +82,7 @@ _DIR_LUT_PY = _DIR_LUT.tolist()  # the same table as nested lists, for the scala
 # paths cannot move a decision; hits of one ray within one quantum are one surface.
 QUANTA_PER_M = 10_000
 QUANTUM = 1.0 / QUANTA_PER_M
+_CELL_MARGIN = 1e-9  # m: a step's end point stays this far inside its cell's edges (NavigabilityModel._foot)
 _FACING = 1e-3  # |n_y| (or |n . d|) above this: the face points up / down (toward / away)
 # Heights above a candidate floor, as fractions of agent_height (0.22, 0.67 and 1.12 m for
 # 1.5 m), where horizontal rays test for "inside a solid"; odd values, so that the rays do not
@@ -833,7 +834,16 @@ class NavigabilityModel:
         return x + dx * moved, z + dz * moved, lay, r, c, moved
 
     def _foot(self, x: float, z: float, layer: int, r: int, c: int) -> np.ndarray:
-        """(3,) foot position at ground point ``(x, z)`` on surface (layer, r, c)."""
+        """(3,) foot position at ground point ``(x, z)`` on surface (layer, r, c).
+
+        ``(x, z)`` is clamped into that cell (``_CELL_MARGIN`` inside its edges): the walk decides
+        crossings on the ``QUANTUM`` grid, so an end point up to half a quantum past an edge
+        still belongs to the walk's cell, and :meth:`_cells` must locate it there (otherwise the
+        agent stands on a blocked cell and every later step fails)."""
+        x_lo = self.origin[0] + c * self.cell
+        z_lo = self.origin[1] + r * self.cell
+        x = min(max(x, x_lo + _CELL_MARGIN), x_lo + self.cell - _CELL_MARGIN)
+        z = min(max(z, z_lo + _CELL_MARGIN), z_lo + self.cell - _CELL_MARGIN)
         return np.array([x, float(self.heights[layer, r, c]), z])
 
     # ------------------------------------------------------------------ geodesics

@@ -411,3 +411,18 @@ def test_exact_ties_do_not_hang_on_last_bits() -> None:
     wall = _flat_grid([(r, 12) for r in range(20)])
     east = wall.first_collision_distance(np.array([0.3125, 0.0, 0.5]), np.array([3 * math.pi / 2]))[0]
     assert east == 0.2875
+
+
+@pytest.mark.parametrize("past", [1e-5, 3e-5, 4.9e-5])
+def test_step_ending_within_a_quantum_of_a_wall_stays_navigable(past: float) -> None:
+    """Regression: a 0.25 m step whose wall crossing lies within one QUANTUM beyond its end was
+    'free' for the walk but ended past the cell edge, on the blocked cell; the agent was then
+    stuck for good (every later step, even backwards, failed) and its geodesic was inf."""
+    wall = _flat_grid([(r, 12) for r in range(20)])  # wall cells from x = 0.60 m
+    start = np.array([0.35 + past, 0.0, 0.5])
+    end, collided = wall.try_step(start, 3 * math.pi / 2, 0.25, True)  # east (+x)
+    assert not collided and end[0] == pytest.approx(0.6, abs=1e-4) and end[0] < 0.6
+    assert wall.is_navigable(end[None])[0]
+    back, collided = wall.try_step(end, math.pi / 2, 0.25, True)  # west
+    assert not collided and back[0] == pytest.approx(end[0] - 0.25, abs=1e-4)  # within a quantum
+    assert np.isfinite(wall.geodesic_distance(end, start[None])[0])

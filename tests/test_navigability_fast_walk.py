@@ -28,7 +28,9 @@ SEED = 11  # the pinned determinism house (two levels, stairs)
 # path only); the scalar path must reproduce the old try_step exactly.
 PINNED_WALK = {
     (True, 15.0): "39778e5f0b17e5702354f4b71ae74d3cf19a7f6078587de3c7c633281b464741",
-    (False, 30.0): "9fb8915baf097b2a9164ede15781543ec8982dece8ca1e1f256cbb5b2ad8308d",
+    # changed when step end points were clamped into the walk's cell (NavigabilityModel._foot):
+    # 35 of its 1785 steps moved, by micrometres (a crossing within one QUANTUM of the end)
+    (False, 30.0): "e8e0f0afec3b7644f17669bc07a8844b0dcc0869f576ea16e03e04ea5a2c21ca",
 }
 
 
