@@ -274,6 +274,7 @@ stages:
       - models/depth/best.ckpt
     params:
       - seed
+      - embodiment           # evaluate.footprint_rows.radius: agent
       - evaluate
     outs:
       - data/predictions_holdout

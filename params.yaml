@@ -145,6 +145,9 @@ evaluate:
   threshold_rows:             # extra "…, threshold decoding" rows: {choose: train} = the min_score / min_score_rel with the lowest
     ours_gradient: {choose: train}    #   TRAIN |Δ| (pipeline/decode_threshold.py; on the models of 3f9064c: rel 0.8 / abs 1.25),
     depth_baseline: {choose: train}   #   or fixed decode overrides, e.g. {min_score_rel: 0.8}
+  footprint_rows:             # extra "…, footprint mask" rows (not in the paper): an obstacle cell also blocks the rows a disc
+    rows: [ours_gradient, ours_fixed_height, reference]   #   agent of this radius would touch on its way (decoding.footprint_obstacles)
+    radius: agent             # metres, or agent = embodiment agent_radius (0.1 m r2r_ce): not tuned
 
 holdout:                    # real meshes no predictor trains on: stages holdout_data -> evaluate_holdout
   dir: ../shared/data/meshes  # any folder of .glb/.gltf/.ply/.obj (MP3D/HM3D .glb: up_axis y)
@@ -224,6 +227,7 @@ nav:                        # the MLLM navigator (issue 8): policy, episodes, AP
   depth_checkpoint: models/depth/best.ckpt
   graphs_dir: data/graphs   # gt_graph: data/graphs/<split>.json
   gt_radius: 3.25           # gt_graph: nearest graph node within the predictor's range
+  footprint_mask: false     # predictor / reference: decode with the footprint mask (r = agent_radius; evaluate.footprint_rows)
   merge_node: 0.5           # m: a waypoint this close to an existing node takes its id (ETPNav-style localisation radius, 2 forward steps)
   merge_waypoints: 0.5      # m: two waypoints this close merge (keep the higher score)
   max_decisions: 15         # high-level steps (ETPNav R2R max_traj_len 15, MapGPT max_action_len 15)

@@ -271,13 +271,16 @@ def main(argv: list[str] | None = None) -> int:
                     help="keep picks whose logit (heatmap units) is >= this (variable K; default: fixed K)")
     ap.add_argument("--min-score-rel", type=float, default=0.0,
                     help="keep picks whose logit is >= this fraction of the node's first pick (0 = off)")
+    ap.add_argument("--mask-radius", type=float, default=0.0,
+                    help="footprint mask: obstacles widened for a disc agent of this radius, m (0 = the paper's mask)")
     ap.add_argument("--n-boot", type=int, default=BootstrapConfig.n_boot)
     ap.add_argument("--seed", type=int, default=0, help="bootstrap seed")
     ap.add_argument("--min-scenes", type=int, default=BootstrapConfig.min_scenes,
                     help="below this many scenes, resample spatial blocks instead of scenes")
     ap.add_argument("--block-m", type=float, default=BootstrapConfig.block_m, help="spatial block edge, metres")
     args = ap.parse_args(argv)
-    decode = dataclasses.replace(DecodeConfig(), k=args.k, min_score=args.min_score, min_score_rel=args.min_score_rel)
+    decode = dataclasses.replace(DecodeConfig(), k=args.k, min_score=args.min_score, min_score_rel=args.min_score_rel,
+                                 mask_radius=args.mask_radius)
     decode.validate()
     boot = BootstrapConfig(n_boot=args.n_boot, min_scenes=args.min_scenes, block_m=args.block_m)
     boot.validate()

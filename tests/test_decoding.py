@@ -12,6 +12,8 @@ from pipeline.conventions import NUM_ANGLES, NUM_DISTANCES, cell_to_world
 from pipeline.model.decoding import (
     DecodeConfig,
     decode,
+    footprint_half_widths,
+    footprint_obstacles,
     linear_reachability_mask,
     selection_map,
     waypoint_scores,
@@ -305,3 +307,37 @@ def test_clear_peaks_keep_the_greedy_order() -> None:
             dc = np.abs(np.arange(NUM_DISTANCES) - c)
             work[(dr <= 5)[:, None] & (dc <= 7)[None, :]] = -np.inf
         assert wp.per_sample(b) == expect
+
+
+def test_footprint_half_widths_follow_the_disc_geometry() -> None:
+    """Row offsets m blocked at column j: m < asin(r / d_j) / 3 deg + 1/2, d_j = 0.25 (j + 1) m."""
+    assert footprint_half_widths(0.0).tolist() == [0] * 12
+    w = footprint_half_widths(0.1)
+    # col 0: asin(0.4) = 23.58 deg = 7.86 rows -> 8; col 3 (1 m): 5.74 deg = 1.91 -> 2; col 5: 1.27 -> 1
+    assert w[0] == 8 and w[1] == 4 and w[3] == 2 and w[5] == 1 and w[11] == 1
+    assert all(a >= b for a, b in zip(w[:-1], w[1:]))  # farther obstacles subtend smaller angles
+    assert (footprint_half_widths(0.2) >= w).all()
+
+
+def test_footprint_obstacles_widen_rows_circularly() -> None:
+    om = torch.zeros(1, 120, 12)
+    om[0, 1, 3] = 1  # 1 m away, half width 2 rows (r = 0.1 m)
+    wide = footprint_obstacles(om, 0.1)[0]
+    assert sorted(torch.nonzero(wide[:, 3])[:, 0].tolist()) == [0, 1, 2, 3, 119]  # wraps past row 0
+    assert int(wide.sum()) == 5  # other columns untouched
+    assert torch.equal(footprint_obstacles(om, 0.0), om != 0)
+
+
+def test_footprint_mask_drops_a_pick_that_grazes_an_obstacle() -> None:
+    """A waypoint 2 m out in a row whose neighbour has an obstacle at 1 m: reachable by the
+    paper's mask, not by a 0.1 m-radius disc (it would pass 1 m x sin 3 deg = 5 cm from it)."""
+    logits = torch.full((1, 120, 12), -5.0)
+    logits[0, 40, 7] = 8.0  # 2.0 m, row 40
+    om = torch.zeros(1, 120, 12)
+    om[0, 41, 3] = 1  # obstacle at 1.0 m in the next row
+    plain = decode(logits, om, DecodeConfig(k=1))
+    wide = decode(logits, om, DecodeConfig(k=1, mask_radius=0.1))
+    assert (plain.rows[0, 0], plain.cols[0, 0]) == (40, 7)
+    assert (wide.rows[0, 0], wide.cols[0, 0]) != (40, 7) and not (wide.rows[0, 0] == 40 and wide.cols[0, 0] >= 3)
+    with pytest.raises(ValueError, match="mask_radius"):
+        DecodeConfig(mask_radius=0.3).validate()

@@ -8,9 +8,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from pipeline.metrics.waypoint import HEADLINE_KEYS
-from pipeline.params import ParamsError, build
+from pipeline.params import ParamsError, build, load_params
 from pipeline.predictions import read_predictions
 from pipeline.stages.evaluate import ROWS, EvalPaths, EvaluateStage, run
 from tests.test_evaluate_model import PARAMS, _cli, _same, make_table, workspace  # noqa: F401  (fixture)
@@ -96,3 +97,51 @@ def test_thresholds_chosen_on_train_and_reused_by_another_table(workspace: Path)
     assert held_detail["threshold_decode"] == detail["threshold_decode"]
     with pytest.raises(InputError, match="threshold_decode"):
         run(params, EvalPaths(table=held, thresholds_from=Path("reports/nothing.json")), stage_name="evaluate_x")
+
+
+def test_footprint_rows_beside_their_rows(workspace: Path) -> None:  # noqa: F811
+    """Footprint rows: the same logits under the widened mask; radius 'agent' from the embodiment;
+    every pick is reachable under the widened mask, and a tiny radius gives the row itself."""
+    from pipeline.model.decoding import footprint_obstacles, linear_reachability_mask
+    from pipeline.waypoint_table import load_waypoint_arrays
+
+    table = make_table(workspace, "val_unseen", 18, seed=4)
+    base = {**PARAMS["evaluate"], "decode": {"k": 5, "include_first": False}}
+    body = load_params(Path(__file__).resolve().parents[1] / "params.yaml")["embodiment"]  # the project presets
+    params = {**PARAMS, "embodiment": body,
+              "evaluate": {**base, "footprint_rows": {"rows": ["ours_gradient", "reference"], "radius": "agent"}}}
+    paths = EvalPaths(table=table, metrics=Path("reports/f.json"), detail=Path("reports/f_detail.json"),
+                      table_md=Path("reports/f.md"), predictions=Path("data/predictions/f.parquet"), name="f")
+    run(params, paths, stage_name="evaluate_f")
+    detail = json.loads(paths.detail.read_text())
+    assert {"ours_gradient_footprint", "reference_footprint"} <= set(detail["rows"])
+    radius = body["presets"][body["preset"]]["agent_radius"]
+    assert detail["footprint_decode"]["ours_gradient_footprint"]["mask_radius"] == radius
+    assert {"ours_gradient_footprint - ours_gradient", "ours_gradient_footprint - depth_baseline",
+            "ours_gradient_footprint - reference_footprint"} <= set(detail["paired_differences"])
+    arrays = load_waypoint_arrays(table)
+    node = {(s, n): i for i, (s, n) in enumerate(zip(arrays["scene_id"], arrays["node_id"]))}
+    maps = torch.as_tensor(np.asarray(arrays["obstacle_gradient"]))
+    reach = linear_reachability_mask(footprint_obstacles(maps, radius)).numpy()
+    checked = 0
+    for r in read_predictions(paths.predictions):
+        if r.predictor.endswith("_footprint"):
+            i = node[(r.scene_id, r.node_id)]
+            assert reach[i][r.cells[:, 0], r.cells[:, 1]].all()
+            checked += len(r.cells)
+    assert checked > 0
+    # one command, same radius: the same row
+    _same(_cli("--model", "models/obstacle_gradient/best.ckpt", "--table", str(table), "--mask-radius", str(radius)),
+          detail["rows"]["ours_gradient_footprint"])
+    tiny = {**params, "evaluate": {**base, "footprint_rows": {"rows": ["ours_gradient"], "radius": 0.001}}}
+    run(tiny, paths, stage_name="evaluate_f")
+    rows = json.loads(paths.detail.read_text())["rows"]
+    for k in HEADLINE_KEYS:
+        assert rows["ours_gradient_footprint"][k] == pytest.approx(rows["ours_gradient"][k])
+
+
+def test_footprint_rows_validation() -> None:
+    for bad, msg in (({"rows": ["depth_baseline"]}, "not a masked row"), ({"rows": ["ours_no_mask"]}, "not a masked row"),
+                     ({"rows": ["ours_gradient"], "radius": "robot"}, "metres or 'agent'")):
+        with pytest.raises((ValueError, ParamsError), match=msg):
+            build(EvaluateStage, {"footprint_rows": bad}, "evaluate")

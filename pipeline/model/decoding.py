@@ -4,6 +4,9 @@ Steps (paper, "Masking for linear reachability"; DC-VLN ``nms``):
 
 1. For every angle row, cells at and beyond the row's first obstacle are set to ``-inf``
    (the agent turns, then moves straight, so a waypoint behind an obstacle is unreachable).
+   Optional **footprint** (``mask_radius`` > 0, not in the paper): the agent is a disc, so an
+   obstacle cell also blocks the neighbouring rows that a disc of that radius moving along
+   them would touch (:func:`footprint_half_widths`), before the rows are scanned.
 2. Softmax over all 1440 cells (one distribution per map, as DC-VLN).
 3. Greedy NMS: pick the highest remaining cell, suppress a box of +-``nms_rows`` angle rows and
    +-``nms_cols`` distance bins around it, repeat up to ``k`` times. Selection runs on the masked
@@ -73,6 +76,7 @@ class DecodeConfig:
     min_score: float | None = None  # absolute threshold on the masked logit (heatmap units); None = fixed K
     min_score_rel: float = 0.0  # threshold as a fraction of the first pick's logit, in [0, 1]; 0 = off
     k_min: int = 1  # picks always kept when a threshold is set (1 <= k_min <= k)
+    mask_radius: float = 0.0  # m: footprint mask, obstacles widened across rows for a disc agent; 0 = the paper's mask
 
     @property
     def thresholded(self) -> bool:
@@ -94,6 +98,8 @@ class DecodeConfig:
             raise ValueError("nms_rows and nms_cols must be >= 0")
         if not 0.0 <= self.min_prob < 1.0:
             raise ValueError(f"min_prob must be in [0, 1), got {self.min_prob}")
+        if not 0.0 <= self.mask_radius < column_distance(0):
+            raise ValueError(f"mask_radius must be in [0, {column_distance(0)}) m, got {self.mask_radius}")
 
 
 @dataclasses.dataclass
@@ -158,6 +164,34 @@ def linear_reachability_mask(
     if include_first:
         blocked = blocked - obs
     return blocked == 0
+
+
+def footprint_half_widths(radius: float) -> np.ndarray:
+    """(12,) int: rows on each side of an obstacle cell that it also blocks, per column, for a
+    disc agent of ``radius`` m moving along a row's centre ray.
+
+    The obstacle may lie anywhere in its cell: nearest at the column's lower edge ``d`` (m,
+    :func:`pipeline.conventions.column_distance`) and half a row (1.5 deg) towards the ray. The
+    disc touches it when that angular gap is below ``asin(radius / d)``, i.e. row offsets
+    ``m < asin(radius / d) / 3 deg + 1/2``: ``floor(. + 1/2)`` rows. 0 for ``radius`` 0.
+    """
+    if radius <= 0.0:
+        return np.zeros(NUM_DISTANCES, np.int64)
+    d = column_distance(np.arange(NUM_DISTANCES))
+    gap_rows = np.degrees(np.arcsin(np.minimum(radius / d, 1.0))) / np.degrees(2.0 * np.pi / NUM_ANGLES)
+    return np.minimum(np.floor(gap_rows + 0.5), NUM_ANGLES // 2).astype(np.int64)
+
+
+def footprint_obstacles(obstacle_map: torch.Tensor, radius: float) -> torch.Tensor:
+    """``(..., 120, 12)`` bool: obstacles widened across rows (circularly) by
+    :func:`footprint_half_widths` of ``radius``; nonzero input = obstacle."""
+    obs = obstacle_map != 0
+    out = obs.clone()
+    for col, w in enumerate(footprint_half_widths(radius).tolist()):
+        column = obs[..., col]
+        for shift in range(1, w + 1):
+            out[..., col] |= torch.roll(column, shift, dims=-1) | torch.roll(column, -shift, dims=-1)
+    return out
 
 
 def mask_logits(logits: torch.Tensor, reachable: torch.Tensor | None) -> torch.Tensor:
@@ -309,6 +343,8 @@ def decode(
     if obstacle_map is not None:
         om = obstacle_map if isinstance(obstacle_map, torch.Tensor) else torch.from_numpy(np.array(obstacle_map))
         om = om[None] if om.ndim == 2 else om
+        if config.mask_radius > 0.0:
+            om = footprint_obstacles(om, config.mask_radius)
         reach = linear_reachability_mask(om, config.include_first).to(lg.device)  # type: ignore[union-attr]
     return nms(mask_logits(lg.float(), reach), config)
 

@@ -48,6 +48,7 @@ class SourceConfig:
     depth_checkpoint: str = "models/depth/best.ckpt"
     graphs_dir: str = "data/graphs"
     gt_radius: float = 3.25
+    footprint_mask: bool = False  # predictor / reference: decode with the footprint mask (r = agent_radius)
 
     def validate(self) -> None:
         if self.waypoint_source not in SOURCES:

@@ -3,9 +3,12 @@
 Rows (the paper's Table III layout): our predictor on the gradient map with the
 linear-reachability mask; the same without the mask; our model trained and masked on the
 fixed-height map; the DC-VLN/ETPNav-style depth-input baseline (no mask, as in DC-VLN); the
-learning-free reference; and, for each row named in ``evaluate.threshold_rows``, the same
+learning-free reference; for each row named in ``evaluate.threshold_rows``, the same
 logits decoded with a score threshold (a variable number of waypoints, at most ``decode.k``:
-row key ``<row>_threshold``, label "..., threshold decoding"). Every metric carries a percentile bootstrap CI resampling scenes
+row key ``<row>_threshold``, label "..., threshold decoding"); and for each masked row in
+``evaluate.footprint_rows.rows`` the same logits under the footprint mask (obstacles widened for a
+disc agent of ``radius`` m, ``agent`` = the embodiment's ``agent_radius``: row key ``<row>_footprint``).
+Every metric carries a percentile bootstrap CI resampling scenes
 (headline) and one resampling nodes (detail). Writes reports/waypoint_metrics.json (DVC metrics:
 the five metrics per row, the CI bounds of %Open and Avg_Score for the rows the paper's claims
 compare: :data:`CI_ROWS`), reports/waypoint_metrics_detail.json (all
@@ -29,7 +32,7 @@ from pipeline.evaluate_model import (BootstrapConfig, Scored, checkpoint_logits,
 from pipeline.io import write_json, write_text
 from pipeline.metrics.waypoint import HEADLINE_KEYS, PUBLISHED_NOTE, PUBLISHED_TABLE_III, format_table_markdown
 from pipeline.model.decoding import DecodeConfig
-from pipeline.params import ParamsError, build, section
+from pipeline.params import ParamsError, build, embodiment, section
 from pipeline.predictions import write_predictions
 from pipeline.stages.common import derived_seed, global_seed, print_summary, progress, stage_params
 from pipeline.stages.train import tracking_uri
@@ -38,6 +41,26 @@ from pipeline.waypoint_table import load_waypoint_arrays
 SPLIT = "val_unseen"
 MODELS_DIR = Path("models")
 TRAIN_TABLE = Path("data/waypoints/train.parquet")
+
+
+@dataclasses.dataclass(frozen=True)
+class FootprintRows:
+    """Extra rows decoded with the footprint mask (:func:`pipeline.model.decoding.footprint_obstacles`)."""
+
+    rows: tuple[str, ...] = ()
+    radius: float | str = "agent"  # m, or "agent": the embodiment's agent_radius
+
+    def validate(self) -> None:
+        for key in self.rows:
+            if key not in ROWS or ROWS[key][2] is None:
+                raise ValueError(f"footprint_rows.rows: {key!r} is not a masked row of "
+                                 f"{sorted(k for k, v in ROWS.items() if v[2])}")
+        if isinstance(self.radius, str) and self.radius != "agent":
+            raise ValueError(f"footprint_rows.radius: expected metres or 'agent', got {self.radius!r}")
+
+    def metres(self, params: dict[str, Any]) -> float:
+        """The radius in metres (``agent``: ``embodiment(params).agent_radius``)."""
+        return float(embodiment(params).agent_radius) if self.radius == "agent" else float(self.radius)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,6 +73,7 @@ class EvaluateStage:
     # overrides of ``decode`` (min_score / min_score_rel / k_min), or {choose: train} (optionally
     # with k_min): the threshold with the lowest train |Δ| (pipeline/decode_threshold.py)
     threshold_rows: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    footprint_rows: FootprintRows = FootprintRows()
 
     def validate(self) -> None:
         for key in self.threshold_rows:
@@ -124,6 +148,7 @@ CI_KEYS = ("pct_open", "avg_score")
 CLAIMS = (("ours_gradient", "depth_baseline"), ("ours_gradient", "ours_no_mask"),
           ("ours_gradient", "ours_fixed_height"), ("ours_gradient", "reference"))
 THRESHOLD_SUFFIX = "_threshold"
+FOOTPRINT_SUFFIX = "_footprint"
 
 
 def threshold_claims(rows: Sequence[str]) -> list[tuple[str, str]]:
@@ -132,6 +157,17 @@ def threshold_claims(rows: Sequence[str]) -> list[tuple[str, str]]:
     pairs = [(f"{k}{THRESHOLD_SUFFIX}", k) for k in rows]
     if "ours_gradient" in rows and "depth_baseline" in rows:
         pairs.append((f"ours_gradient{THRESHOLD_SUFFIX}", f"depth_baseline{THRESHOLD_SUFFIX}"))
+    return pairs
+
+
+def footprint_claims(rows: Sequence[str]) -> list[tuple[str, str]]:
+    """Paired differences of the footprint rows: each against its own row, and ours against the
+    depth baseline and against the other footprint rows."""
+    pairs = [(f"{k}{FOOTPRINT_SUFFIX}", k) for k in rows]
+    if "ours_gradient" in rows:
+        ours = f"ours_gradient{FOOTPRINT_SUFFIX}"
+        pairs.append((ours, "depth_baseline"))
+        pairs += [(ours, f"{k}{FOOTPRINT_SUFFIX}") for k in rows if k != "ours_gradient"]
     return pairs
 
 
@@ -145,6 +181,9 @@ def run(params: dict[str, Any], paths: EvalPaths = EvalPaths(), stage_name: str 
     if stage.chosen_on_train():
         chosen, choice = _train_thresholds(stage, paths)
         thresholds = {k: {**thresholds, **chosen}[k] for k in stage.threshold_rows}
+    radius = stage.footprint_rows.metres(params) if stage.footprint_rows.rows else 0.0
+    footprint = dataclasses.replace(stage.decode, mask_radius=radius)
+    footprint.validate()
     scored: dict[str, Scored] = {}
     for key, (label, variant, mask_key) in progress(ROWS.items(), f"{stage_name} rows", len(ROWS)):
         if variant is None:
@@ -158,8 +197,12 @@ def run(params: dict[str, Any], paths: EvalPaths = EvalPaths(), stage_name: str 
         if key in thresholds:
             scored[key + THRESHOLD_SUFFIX] = score_logits(key + THRESHOLD_SUFFIX, f"{label}, threshold decoding", arrays,
                                                           logits, mask_key, thresholds[key], stage.bootstrap, seed)
+        if key in stage.footprint_rows.rows:
+            scored[key + FOOTPRINT_SUFFIX] = score_logits(key + FOOTPRINT_SUFFIX, f"{label}, footprint mask (r {radius:.2f} m)",
+                                                          arrays, logits, mask_key, footprint, stage.bootstrap, seed)
     diffs = paired_differences(scored, CLAIMS, arrays, stage.bootstrap, seed)
     diffs.update(paired_differences(scored, threshold_claims(list(thresholds)), arrays, stage.bootstrap, seed, HEADLINE_KEYS))
+    diffs.update(paired_differences(scored, footprint_claims(stage.footprint_rows.rows), arrays, stage.bootstrap, seed))
     write_predictions(paths.predictions, [r for s in scored.values() for r in s.records])
     n = len(arrays["scene_id"])
     scenes = int(len(set(arrays["scene_id"].tolist())))
@@ -174,6 +217,7 @@ def run(params: dict[str, Any], paths: EvalPaths = EvalPaths(), stage_name: str 
         "rows": {k: s.metrics for k, s in scored.items()},
         "threshold_decode": {k + THRESHOLD_SUFFIX: dataclasses.asdict(c) for k, c in thresholds.items()},
         "threshold_choice": choice,
+        "footprint_decode": {k + FOOTPRINT_SUFFIX: dataclasses.asdict(footprint) for k in stage.footprint_rows.rows},
         "paired_differences": diffs,
         "published_table_iii": {"note": PUBLISHED_NOTE, "rows": PUBLISHED_TABLE_III},
     })
@@ -192,8 +236,10 @@ def run(params: dict[str, Any], paths: EvalPaths = EvalPaths(), stage_name: str 
 
         rng = np.random.default_rng(derived_seed(global_seed(params), "evaluate-figures"))
         idx = sorted(rng.choice(n, size=min(stage.figure_nodes, n), replace=False).tolist())
-        labels = {s.label: [r.cells for r in s.records] for s in scored.values()}
-        save_prediction_figures(paths.figures, arrays, {k.replace(", threshold", ",\nthreshold"): v for k, v in labels.items()}, idx)
+        shown = [k for k in scored if not k.endswith(FOOTPRINT_SUFFIX) or k == f"ours_gradient{FOOTPRINT_SUFFIX}"]
+        labels = {scored[k].label: [r.cells for r in scored[k].records] for k in shown}
+        save_prediction_figures(paths.figures, arrays, {k.replace(", threshold", ",\nthreshold").replace(", footprint", ",\nfootprint"): v
+                                                        for k, v in labels.items()}, idx)
     _log_mlflow(scored, diffs, stage, paths, stage_name)
     print(table)
     print_summary(stage_name, {k: f"%Open {s.metrics['pct_open']:.1f} [{s.metrics['ci_cluster']['pct_open']['low']:.1f}, "
@@ -253,6 +299,9 @@ def _log_mlflow(scored: dict[str, Scored], diffs: dict, stage: EvaluateStage, pa
         mlflow.log_params({f"decode.{k}": v for k, v in dataclasses.asdict(stage.decode).items()})
         mlflow.log_params({f"bootstrap.{k}": v for k, v in dataclasses.asdict(stage.bootstrap).items()})
         mlflow.log_params({f"threshold_rows.{row}.{k}": v for row, over in stage.threshold_rows.items() for k, v in over.items()})
+        if stage.footprint_rows.rows:
+            mlflow.log_params({"footprint_rows.rows": ",".join(stage.footprint_rows.rows),
+                               "footprint_rows.radius": stage.footprint_rows.radius})
         for key, s in scored.items():
             m = s.metrics
             vals = {f"{key}/{k}": v for k, v in m.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
