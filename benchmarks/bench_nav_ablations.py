@@ -3,7 +3,8 @@
 Variants (``--variants``, default all): ``full`` (params.yaml as it is), ``no_visit_info``
 (``nav.visit_info: false``), ``no_topo_graph``, ``no_supplementary`` (the prompt ablations of the
 paper's Table IV) and the waypoint sources ``depth``, ``reference``, ``gt_graph``
-(``nav.waypoint_source``; Table V).
+(``nav.waypoint_source``; Table V), and ``footprint`` (``nav.footprint_mask: true``: the
+predictor's waypoints decoded with the footprint mask; not in the paper).
 
 Each variant runs ``python -m pipeline.stages.nav_eval`` as a subprocess in its own work folder
 ``<work>/<variant>/`` (default ``.owp_tmp/nav_ablations/``, git-ignored): symlinks to the source
@@ -72,9 +73,10 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "depth": {"waypoint_source": "depth"},
     "reference": {"waypoint_source": "reference"},
     "gt_graph": {"waypoint_source": "gt_graph"},
+    "footprint": {"footprint_mask": True},  # not in the paper: the predictor decoded with the footprint mask
 }
 PROMPT_VARIANTS = ("full", "no_visit_info", "no_topo_graph", "no_supplementary")  # Table IV
-SOURCE_VARIANTS = ("full", "depth", "reference", "gt_graph")  # Table V
+SOURCE_VARIANTS = ("full", "depth", "reference", "gt_graph", "footprint")  # Table V (+ footprint decoding)
 #: what the source workspace lends every variant (read-only; missing ones are skipped)
 LINKS = ("data/scenes", "data/navigability", "data/graphs", "data/episodes", "models", "reports/nav_reference.json")
 #: the summary's measures per protocol (library names; SR = success, OSR = oracle_success)
@@ -230,7 +232,8 @@ def paired_differences(full: Sequence[dict[str, Any]], other: Sequence[dict[str,
 
 def component(variant: str, full_source: str) -> str:
     """What ``full`` has that the variant lacks (the subject of the verdict)."""
-    return {"no_visit_info": "VisitInfo", "no_topo_graph": "TopoGraph", "no_supplementary": "Supplementary Info"}.get(
+    return {"no_visit_info": "VisitInfo", "no_topo_graph": "TopoGraph", "no_supplementary": "Supplementary Info",
+            "footprint": "the paper's mask instead of the footprint mask"}.get(
         variant, f"{full_source} waypoints instead of {VARIANTS.get(variant, {}).get('waypoint_source', variant)}")
 
 
@@ -291,7 +294,8 @@ def ablation_markdown(report: dict[str, Any], reference: dict[str, Any]) -> str:
                 m = runs[n].get(proto, {})
                 d = report["paired"].get(n, {}).get(proto, {}) if n != "full" else {}
                 cells = [_row_label(n, full_source) if n in PROMPT_VARIANTS else
-                         SOURCE_NAMES.get(VARIANTS[n].get("waypoint_source", ""), n),
+                         SOURCE_NAMES.get(VARIANTS[n].get("waypoint_source", ""),
+                                          f"{full_source}, footprint mask" if n == "footprint" else n),
                          _pct(m.get("success")), _pct(m.get("spl")),
                          *([_pct(m.get("collision_rate"))] if collision else []),
                          "–" if n == "full" else _delta(d.get("success")),
