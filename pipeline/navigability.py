@@ -52,7 +52,7 @@ Implementation notes
       straight line (Amanatides-Woo), moving between 4-neighbour cells only, following the
       connected layer; a line fails where it first enters a non-navigable cell (the
       returned distance is that cell's entry point along the line). Batches run vectorised
-      (``_walk``); a single line (each agent step) runs a scalar copy of the same arithmetic
+      (``walk_lines``); a single line (each agent step) runs a scalar copy of the same arithmetic
       (``_walk_one``, bit-identical results, ~6x faster per step).
     * Geodesics: Dijkstra over navigable surfaces, 8-connected (diagonal moves only when both
       orthogonal cells are navigable and connected: no corner cutting), edge length
@@ -65,6 +65,7 @@ import dataclasses
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -447,6 +448,7 @@ class NavigabilityModel:
         self.component = np.ascontiguousarray(component, np.int32)
         self.nbr = _neighbour_layers(self.heights, config.max_climb)
         self._graph = None
+        self.derived: dict[str, Any] = {}  # structures other modules derive from this model (pipeline.nav.geodesic)
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -535,7 +537,7 @@ class NavigabilityModel:
 
     # ------------------------------------------------------------------ lookup helpers
 
-    def _cells(self, xz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def cells_of(self, xz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(N, 2) ground points -> row, col (clipped) and an inside-the-grid mask."""
         _, h, w = self.heights.shape
         c = np.floor((xz[:, 0] - self.origin[0]) / self.cell)
@@ -549,7 +551,7 @@ class NavigabilityModel:
         """(N, 3) -> row, col, layer (-1 none) of the surface under each point: the nearest at
         or below the point (a ``max_climb`` tolerance above counts as below), else the nearest
         above, within ``max_vertical`` metres."""
-        r, c, inside = self._cells(points[:, [0, 2]])
+        r, c, inside = self.cells_of(points[:, [0, 2]])
         hs = self.heights[:, r, c].astype(np.float64)  # (L, N)
         d = points[None, :, 1] - hs
         cost = np.where(d >= -self.config.max_climb, np.abs(d), np.abs(d) + 1e6)
@@ -558,7 +560,7 @@ class NavigabilityModel:
         ok = inside & np.isfinite(np.take_along_axis(cost, layer[None], axis=0)[0])
         return r, c, np.where(ok, layer, -1)
 
-    def _centre(self, r: np.ndarray, c: np.ndarray, layer: np.ndarray) -> np.ndarray:
+    def cell_centres(self, r: np.ndarray, c: np.ndarray, layer: np.ndarray) -> np.ndarray:
         """(N, 3) world centre points of surfaces."""
         x = self.origin[0] + (c + 0.5) * self.cell
         z = self.origin[1] + (r + 0.5) * self.cell
@@ -598,7 +600,7 @@ class NavigabilityModel:
     def navigable_points(self) -> np.ndarray:
         """(P, 3) floor points at the centres of all navigable cells/layers."""
         layer, r, c = np.nonzero(self.navigable)
-        return self._centre(r, c, layer)
+        return self.cell_centres(r, c, layer)
 
     def clearance(self, points: np.ndarray) -> np.ndarray:
         """(..., 3) -> (...,) horizontal distance (m) to the nearest non-navigable cell on the
@@ -622,7 +624,7 @@ class NavigabilityModel:
 
     # ------------------------------------------------------------------ line motion
 
-    def _walk(
+    def walk_lines(
         self, start_xz: np.ndarray, layer: np.ndarray, direction: np.ndarray, length: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Exact grid traversal of K straight ground lines over navigable surfaces.
@@ -633,7 +635,7 @@ class NavigabilityModel:
         and the row, col and layer of the last navigable cell reached.
         """
         k = len(start_xz)
-        r, c, inside = self._cells(start_xz)
+        r, c, inside = self.cells_of(start_xz)
         lay = np.maximum(layer, 0).astype(np.int64)
         alive = inside & (layer >= 0) & self.navigable[lay, r, c]
         fail = np.where(alive, np.inf, 0.0)
@@ -677,10 +679,10 @@ class NavigabilityModel:
     def _walk_one(
         self, x: float, z: float, layer: int, dx: float, dz: float, length: float
     ) -> tuple[float, int, int, int]:
-        """Scalar :meth:`_walk` of one line (the agent's steps: numpy's per-call overhead
+        """Scalar :meth:`walk_lines` of one line (the agent's steps: numpy's per-call overhead
         dominates a batch of one). Start ``(x, z)`` m, start ``layer`` (-1: fails at 0), unit
         direction ``(dx, dz)``, ``length`` m. Returns ``(fail, row, col, layer)`` exactly as
-        ``_walk`` does for K = 1: the same float64 arithmetic in the same order, the same
+        ``walk_lines`` does for K = 1: the same float64 arithmetic in the same order, the same
         ``QUANTUM`` rounding (``round`` and ``np.rint`` both round half to even) and tie rule
         (a corner crossing, equal quanta, steps along x first).
         """
@@ -736,9 +738,9 @@ class NavigabilityModel:
     def _walk_lines(
         self, start_xz: np.ndarray, layer: np.ndarray, direction: np.ndarray, length: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`_walk`, through :meth:`_walk_one` for a single line (same results)."""
+        """:meth:`walk_lines`, through :meth:`_walk_one` for a single line (same results)."""
         if len(start_xz) != 1 or not self.scalar_walk:
-            return self._walk(start_xz, layer, direction, length)
+            return self.walk_lines(start_xz, layer, direction, length)
         fail, r, c, lay = self._walk_one(
             float(start_xz[0, 0]), float(start_xz[0, 1]), int(layer[0]), float(direction[0, 0]),
             float(direction[0, 1]), float(length[0]))
@@ -781,7 +783,7 @@ class NavigabilityModel:
         n = len(hd)
         direction = np.stack([-np.sin(hd), np.cos(hd)], axis=-1)
         start = np.repeat(o[:1, [0, 2]], n, axis=0)
-        fail, _, _, _ = self._walk(start, np.repeat(layer, n), direction, np.full(n, step * max_steps))
+        fail, _, _, _ = self.walk_lines(start, np.repeat(layer, n), direction, np.full(n, step * max_steps))
         # On the QUANTUM grid: axis-aligned distances land on multiples of cell_size / 2, which
         # are also distance-bin edges (0.25 m) of the open-space mask built from them.
         return np.where(np.isfinite(fail), _quanta(np.minimum(fail, 1e9)) / QUANTA_PER_M, fail).astype(np.float64)
@@ -828,7 +830,7 @@ class NavigabilityModel:
         if self.scalar_walk:
             fail, r, c, lay = self._walk_one(x, z, layer, dx, dz, distance)
         else:
-            fa, ra, ca, la = self._walk(np.array([[x, z]]), np.array([layer]), np.array([[dx, dz]]), np.array([distance]))
+            fa, ra, ca, la = self.walk_lines(np.array([[x, z]]), np.array([layer]), np.array([[dx, dz]]), np.array([distance]))
             fail, r, c, lay = float(fa[0]), int(ra[0]), int(ca[0]), int(la[0])
         moved = distance if math.isinf(fail) else max(fail - 1e-4, 0.0)
         return x + dx * moved, z + dz * moved, lay, r, c, moved
@@ -838,7 +840,7 @@ class NavigabilityModel:
 
         ``(x, z)`` is clamped into that cell (``_CELL_MARGIN`` inside its edges): the walk decides
         crossings on the ``QUANTUM`` grid, so an end point up to half a quantum past an edge
-        still belongs to the walk's cell, and :meth:`_cells` must locate it there (otherwise the
+        still belongs to the walk's cell, and :meth:`cells_of` must locate it there (otherwise the
         agent stands on a blocked cell and every later step fails)."""
         x_lo = self.origin[0] + c * self.cell
         z_lo = self.origin[1] + r * self.cell
@@ -861,7 +863,7 @@ class NavigabilityModel:
             self._graph = coo_matrix((weight, (src, dst)), shape=(n, n)).tocsr()
         return self._graph
 
-    def _node_ids(self, points: np.ndarray) -> np.ndarray:
+    def node_ids(self, points: np.ndarray) -> np.ndarray:
         """(N, 3) -> flat node id of the navigable surface under each point (-1 none)."""
         r, c, layer = self._locate(points, 0.5)
         lc = np.maximum(layer, 0)
@@ -879,8 +881,8 @@ class NavigabilityModel:
 
         s, _ = self._points(source)
         t, lead = self._points(targets)
-        src = self._node_ids(s[:1])[0]
-        tgt = self._node_ids(t)
+        src = self.node_ids(s[:1])[0]
+        tgt = self.node_ids(t)
         out = np.full(len(t), np.inf)
         if src < 0 or not (tgt >= 0).any():
             return out.reshape(lead)
@@ -900,7 +902,7 @@ class NavigabilityModel:
 
         s, _ = self._points(start)
         g, _ = self._points(goal)
-        ids = self._node_ids(np.concatenate([s[:1], g[:1]]))
+        ids = self.node_ids(np.concatenate([s[:1], g[:1]]))
         if (ids < 0).any():
             return np.zeros((0, 3))
         dist, pred = dijkstra(self._nav_graph(), directed=True, indices=int(ids[0]), return_predecessors=True)
@@ -913,11 +915,11 @@ class NavigabilityModel:
         _, h, w = self.heights.shape
         layer, rem = np.divmod(nodes, h * w)
         r, c = np.divmod(rem, w)
-        pts = self._centre(r, c, layer)
+        pts = self.cell_centres(r, c, layer)
         pts = np.concatenate([self.snap(s[:1]), pts[1:-1], self.snap(g[:1])])
-        return self._string_pull(pts)
+        return self.string_pull(pts)
 
-    def _string_pull(self, pts: np.ndarray, window: int = 128) -> np.ndarray:
+    def string_pull(self, pts: np.ndarray, window: int = 128) -> np.ndarray:
         """Greedy shortcutting of a polyline: from each kept point jump to the farthest of the
         next ``window`` points reachable by a straight traversable segment."""
         keep = [0]

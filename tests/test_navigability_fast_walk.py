@@ -101,7 +101,7 @@ def _assert_same_walks(nav: NavigabilityModel, n: int, seed: int) -> None:
     # Off the grid and non-navigable starts too.
     start[:5] = [[nav.origin[0] - 1.0, nav.origin[1]], [np.nan, 0.0], [nav.origin[0], nav.origin[1] - 0.01],
                  [nav.origin[0] + 1e4, nav.origin[1]], [nav.origin[0] + 0.001, nav.origin[1] + 0.001]]
-    fail, r, c, lay = nav._walk(start, layer, direction, length)
+    fail, r, c, lay = nav.walk_lines(start, layer, direction, length)
     changed_layer = 0
     for i in range(n):
         got = nav._walk_one(float(start[i, 0]), float(start[i, 1]), int(layer[i]), float(direction[i, 0]),
@@ -111,7 +111,7 @@ def _assert_same_walks(nav: NavigabilityModel, n: int, seed: int) -> None:
         changed_layer += layer[i] >= 0 and got[3] != layer[i]
         # The K = 1 vector walk agrees too (the batch is elementwise).
         if i < 50:
-            one = nav._walk(start[i : i + 1], layer[i : i + 1], direction[i : i + 1], length[i : i + 1])
+            one = nav.walk_lines(start[i : i + 1], layer[i : i + 1], direction[i : i + 1], length[i : i + 1])
             assert (float(one[0][0]), int(one[1][0]), int(one[2][0]), int(one[3][0])) == want
     blocked = np.isfinite(fail) & (fail > 0)
     assert blocked.sum() > n // 20 and np.isinf(fail).sum() > n // 5  # both outcomes exercised

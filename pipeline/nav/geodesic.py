@@ -82,14 +82,14 @@ def _smoothed_heights(nav: NavigabilityModel, iterations: int = SMOOTH_ITERATION
 
 def _graph32(nav: NavigabilityModel):
     """CSR graph (src -> dst, metres) of the 32-connected walkable moves; cached on ``nav``."""
-    cached = getattr(nav, "_geodesic32", None)
+    cached = nav.derived.get("geodesic32")
     if cached is not None:
         return cached
     from scipy.sparse import coo_matrix
 
     layers, h, w = nav.heights.shape
     lay, r, c = np.nonzero(nav.navigable)
-    src_xyz = nav._centre(r, c, lay)
+    src_xyz = nav.cell_centres(r, c, lay)
     smooth = _smoothed_heights(nav)
     src_h = smooth[lay, r, c]
     src_ids = (lay * h + r) * w + c
@@ -105,7 +105,7 @@ def _graph32(nav: NavigabilityModel):
         delta = np.array([dc, dr], np.float64) * nav.cell
         length = float(np.hypot(*delta))
         direction = np.repeat((delta / length)[None], len(start), axis=0)
-        fail, er, ec, el = nav._walk(start, lay[on], direction, np.full(len(start), length))
+        fail, er, ec, el = nav.walk_lines(start, lay[on], direction, np.full(len(start), length))
         ok = np.isinf(fail) & (er == r2[on]) & (ec == c2[on])
         dst = (el * h + er) * w + ec
         dy = smooth[el, er, ec] - src_h[on]
@@ -119,7 +119,7 @@ def _graph32(nav: NavigabilityModel):
     src, dst, wt = np.r_[fwd_src, fwd_dst], np.r_[fwd_dst, fwd_src], np.r_[fwd_wt, fwd_wt]
     # One spare node (index n, no edges) for the goal's seeds: see GeodesicField.
     graph = coo_matrix((np.maximum(wt, 1e-9), (src, dst)), shape=(n + 1, n + 1)).tocsr()
-    nav._geodesic32 = graph
+    nav.derived["geodesic32"] = graph
     return graph
 
 
@@ -128,9 +128,7 @@ def _wall_graph(nav: NavigabilityModel, margin: float, penalty: float):
     each edge costs ``length * (1 + penalty * (f(a) + f(b)) / 2)`` with
     ``f = max(0, 1 - clearance / margin)`` of its end cells (clearance: ``boundary_dist -
     agent_radius``, m). Symmetric like the base graph; cached per (margin, penalty)."""
-    cache = getattr(nav, "_geodesic_wall", None)
-    if cache is None:
-        cache = nav._geodesic_wall = {}
+    cache = nav.derived.setdefault("geodesic_wall", {})
     key = (float(margin), float(penalty))
     if key not in cache:
         g = _graph32(nav).tocoo()
@@ -160,7 +158,7 @@ def _pull(nav: NavigabilityModel, pts: np.ndarray, margin: float, window: int = 
     """Greedy string pulling of a polyline keeping ``margin`` m of room to both sides of each
     shortcut (``NavigabilityModel``'s own string pulling when ``margin`` is 0)."""
     if margin <= 0:
-        return nav._string_pull(pts, window)
+        return nav.string_pull(pts, window)
     keep, i = [0], 0
     while i < len(pts) - 1:
         cand = np.arange(i + 1, min(len(pts), i + 1 + window))
@@ -180,7 +178,7 @@ def _window_cells(nav: NavigabilityModel, points: np.ndarray, half: int) -> tupl
     d = np.arange(-half, half + 1)
     dz, dx = np.meshgrid(d, d, indexing="ij")
     off = np.stack([dx.ravel(), dz.ravel()], axis=1) * nav.cell  # (K, 2) (dx, dz)
-    r, c, _ = nav._cells(points[:, [0, 2]])
+    r, c, _ = nav.cells_of(points[:, [0, 2]])
     cx = nav.origin[0] + (c + 0.5) * nav.cell
     cz = nav.origin[1] + (r + 0.5) * nav.cell
     cand = np.empty((n, len(off), 3))
@@ -188,7 +186,7 @@ def _window_cells(nav: NavigabilityModel, points: np.ndarray, half: int) -> tupl
     cand[..., 1] = points[:, None, 1]
     cand[..., 2] = cz[:, None] + off[None, :, 1]
     flat = cand.reshape(-1, 3)
-    ids = nav._node_ids(flat)
+    ids = nav.node_ids(flat)
     snapped = nav.snap(flat)
     flat[:, 1] = np.where(ids >= 0, snapped[:, 1], flat[:, 1])
     return cand, ids.reshape(n, len(off))
@@ -250,9 +248,7 @@ class GeodesicField:
         so an agent and the metrics of one episode share one Dijkstra."""
         g = tuple(np.asarray(goal, np.float64).reshape(3).tolist())
         key = g + (float(wall_margin), float(wall_penalty))
-        cache = getattr(nav, "_geodesic_fields", None)
-        if cache is None:
-            cache = nav._geodesic_fields = {}
+        cache = nav.derived.setdefault("geodesic_fields", {})
         field = cache.pop(key, None) or cls(nav, np.asarray(g), wall_margin, wall_penalty)
         cache[key] = field
         while len(cache) > size:
@@ -324,8 +320,8 @@ class GeodesicField:
         nodes = np.asarray(chain)
         layer, rem = np.divmod(nodes, h * w)
         r, c = np.divmod(rem, w)
-        pts = nav._centre(r, c, layer)
-        end = self.goal[None] if self.goal_navigable else nav._centre(r[-1:], c[-1:], layer[-1:])
+        pts = nav.cell_centres(r, c, layer)
+        end = self.goal[None] if self.goal_navigable else nav.cell_centres(r[-1:], c[-1:], layer[-1:])
         pts = np.concatenate([nav.snap(s), pts, end])
         return _pull(nav, pts, pull_margin)
 
