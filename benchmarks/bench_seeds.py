@@ -4,7 +4,9 @@ writes ``reports/benchmarks/seeds.json``.
 
 Settings are the variants of params.yaml (``train.common`` + ``train.variants``) with
 ``train.common.seed`` replaced by each seed; metrics are :func:`pipeline.evaluate_model.evaluate_model`
-(decoding of ``evaluate.decode``, mask = the input map, none for depth). Models and MLflow runs go
+(decoding of ``evaluate.decode``, mask = the input map, none for depth; map-masked variants also
+with the footprint mask of ``evaluate.footprint_rows``: ``footprint`` per run, and ``--resume``
+retrains a kept run that lacks it). Models and MLflow runs go
 to a temporary folder. Full scale (the default tables and epochs) costs about 3 x the three
 ``train@`` stages; ``--tiny`` runs the same code on small synthetic tables for one epoch (a smoke
 check of the script, not a result).
@@ -87,6 +89,7 @@ def main(argv: list[str] | None = None) -> None:
     params = stage_params()
     variants = args.variants or list(section(params, "train")["variants"])
     decode = build(DecodeConfig, section(params, "evaluate").get("decode", {}), "evaluate.decode")
+    footprint = footprint_decode(params, decode)
     results: dict[str, dict] = {}
     done: dict[tuple[str, int], dict] = {}
     if args.resume and Path(args.out).is_file():
@@ -103,7 +106,8 @@ def main(argv: list[str] | None = None) -> None:
             epochs = 1 if args.tiny else (args.epochs or base.epochs)
             runs = []
             for seed in args.seeds:
-                if (v, seed) in done:
+                masked = base.data.input != "depth"  # the depth baseline is decoded without a map mask
+                if (v, seed) in done and (footprint is None or not masked or "footprint" in done[(v, seed)]):
                     runs.append(done[(v, seed)])
                     continue
                 cfg = dataclasses.replace(base, seed=seed, epochs=epochs, csv_dir=str(root / "csv"),
@@ -116,19 +120,39 @@ def main(argv: list[str] | None = None) -> None:
                 m = evaluate_model(res["best_ckpt"], val, decode=decode, boot=BootstrapConfig(n_boot=1), panorama_root=pano_root)
                 runs.append({"seed": seed, "train_seconds": round(time.perf_counter() - t0, 1),
                              **{k: m[k] for k in HEADLINE_KEYS}})
+                if footprint is not None and masked:
+                    f = evaluate_model(res["best_ckpt"], val, decode=footprint, boot=BootstrapConfig(n_boot=1),
+                                       panorama_root=pano_root)
+                    runs[-1]["footprint"] = {k: f[k] for k in HEADLINE_KEYS}
                 results[v] = {"runs": runs, "epochs": epochs, "complete": False}
                 _write(args, decode, results, complete=False)  # a partial result survives an interrupted run
-            summary = {k: {"mean": float(np.mean([r[k] for r in runs])),
-                           "sd": float(np.std([r[k] for r in runs], ddof=1)) if len(runs) > 1 else 0.0}
-                       for k in HEADLINE_KEYS}
+            summary = spread(runs)
+            if all("footprint" in r for r in runs):
+                summary["footprint"] = spread([r["footprint"] for r in runs])
             results[v] = {"runs": runs, "summary": summary, "epochs": epochs, "complete": True}
-            print(v, {k: f"{s['mean']:.3f} +- {s['sd']:.3f}" for k, s in summary.items()})
+            print(v, {k: f"{s['mean']:.3f} +- {s['sd']:.3f}" for k, s in summary.items() if k in HEADLINE_KEYS})
     _write(args, decode, results, complete=True)
+
+
+def spread(runs: list[dict]) -> dict[str, dict[str, float]]:
+    """Mean and sample sd (ddof 1; 0 for one run) of each headline metric over runs."""
+    return {k: {"mean": float(np.mean([r[k] for r in runs])),
+                "sd": float(np.std([r[k] for r in runs], ddof=1)) if len(runs) > 1 else 0.0} for k in HEADLINE_KEYS}
+
+
+def footprint_decode(params: dict, decode: DecodeConfig) -> DecodeConfig | None:
+    """``decode`` with the evaluate stage's footprint radius (None when no footprint rows are set)."""
+    from pipeline.stages.evaluate import FootprintRows  # noqa: PLC0415
+
+    rows = build(FootprintRows, section(params, "evaluate").get("footprint_rows", {}), "evaluate.footprint_rows")
+    return dataclasses.replace(decode, mask_radius=rows.metres(params)) if rows.rows else None
 
 
 def _write(args: argparse.Namespace, decode: DecodeConfig, results: dict, complete: bool) -> None:
     write_json(args.out, {"tiny_smoke_check": bool(args.tiny), "seeds": args.seeds, "train": str(args.train),
                           "val": str(args.val), "decode": dataclasses.asdict(decode), "variants": results,
+                          "footprint": "per run of a map-masked variant: the same checkpoint decoded with the footprint mask "
+                                       "(evaluate.footprint_rows radius)",
                           "complete": complete, "torch_threads": __import__("torch").get_num_threads(),
                           "note": "sd = sample standard deviation over seeds (ddof 1); train_seconds on a shared machine"})
 
