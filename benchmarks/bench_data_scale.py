@@ -14,7 +14,9 @@ The default training table has 24 houses, so sizes above 24 need a larger table:
 size larger than the table rather than repeating houses.
 
 Every finished point is written to ``--out`` at once; ``--resume`` keeps the points already there
-(same tables, epochs and subsets), so an interrupted run loses at most the point in progress.
+(same tables, epochs and subsets), so an interrupted run loses at most the point in progress;
+``--resume --no-train`` rewrites the report (paired size differences from the ``--models-dir``
+checkpoints, cost predictions, figure) without training anything.
 ``--panorama-root`` is the folder the tables' panorama paths are relative to (the depth variant
 reads the panoramas; a table built in a work clone needs the clone's root). ``--build-cost`` embeds
 a ``benchmarks/bench_build_cost.py`` JSON of the same table's build (render seconds per house);
@@ -83,15 +85,30 @@ def resumable_points(old: dict, args: argparse.Namespace, subsets: dict[int, lis
             and p.get("epochs") == epochs.get(v)}
 
 
+def train_seconds_fit(points: list[dict]) -> tuple[float, float]:
+    """(fixed seconds, seconds per house) of a least-squares line through the points' training
+    seconds (an epoch has a fixed part: validation, checkpoints); one point, or a line with a
+    negative part: (0, the largest point's seconds per house)."""
+    if len({p["houses"] for p in points}) < 2:
+        p = max(points, key=lambda p: p["houses"])
+        return 0.0, float(p["train_seconds_per_house"])
+    slope, intercept = np.polyfit([p["houses"] for p in points], [p["train_seconds"] for p in points], 1)
+    if slope <= 0 or intercept < 0:  # noisy timings: no usable line, fall back to the largest point's rate
+        p = max(points, key=lambda p: p["houses"])
+        return 0.0, float(p["train_seconds_per_house"])
+    return float(intercept), float(slope)
+
+
 def predicted_cost(results: dict[str, list[dict]], build: dict | None, sizes: list[int], val_houses: int) -> dict:
-    """Predicted seconds of sizes not run: training = the largest run point's seconds per house x
-    houses, per variant; building = the measured build seconds per house x (houses + val houses).
-    A linear extrapolation (epoch cost grows with rows), labelled as a prediction."""
+    """Predicted seconds of sizes not run: training = the linear fit of this run's training seconds
+    over houses (:func:`train_seconds_fit`), per variant; building = the measured build seconds per
+    house x (houses + val houses). An extrapolation, labelled as a prediction."""
+    fits = {v: train_seconds_fit(pts) for v, pts in results.items() if pts}
     out: dict[str, dict] = {}
     for n in sizes:
         row: dict = {"reason": "not run: over the session's time budget; cost predicted from this run",
-                     "train_seconds_predicted": {v: round(max(pts, key=lambda p: p["houses"])["train_seconds_per_house"] * n, 0)
-                                                 for v, pts in results.items() if pts}}
+                     "train_fit_fixed_s_and_s_per_house": {v: [round(a, 1), round(b, 2)] for v, (a, b) in fits.items()},
+                     "train_seconds_predicted": {v: round(a + b * n, 0) for v, (a, b) in fits.items()}}
         if build:
             row["build_seconds_predicted"] = round(build["seconds_per_house"]["build_total"] * (n + val_houses), 0)
         out[str(n)] = row
@@ -169,6 +186,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--models-dir", default=None,
                     help="keep the best checkpoints here (needed for the paired size differences after --resume); default: a temp folder")
     ap.add_argument("--resume", action="store_true", help="keep the points already in --out (same tables, epochs, subsets)")
+    ap.add_argument("--no-train", action="store_true",
+                    help="with --resume: report the kept points only; points not kept are listed as skipped, not trained")
     ap.add_argument("--epochs", type=int, default=None, help="default: train.common.epochs")
     ap.add_argument("--n-boot", type=int, default=1000)
     ap.add_argument("--tiny", action="store_true", help="smoke check on small synthetic tables, 1 epoch")
@@ -192,7 +211,7 @@ def main(argv: list[str] | None = None) -> None:
         done = {}
         if args.resume and Path(args.out).is_file():
             done = resumable_points(json.loads(Path(args.out).read_text()), args, subsets, epochs)
-        extra = {"build_cost": build_cost, "not_run": {}}
+        extra = {"build_cost": build_cost, "not_run": {}, "skipped": []}
         for v in args.variants:
             base = variant_config(params, v)
             points = []
@@ -200,6 +219,9 @@ def main(argv: list[str] | None = None) -> None:
                 if (v, n) in done:
                     points.append(done[(v, n)])
                     results[v] = points
+                    continue
+                if args.no_train:
+                    extra["skipped"].append({"variant": v, "houses": n, "reason": "not trained (--no-train): over the time budget"})
                     continue
                 table = root / "tables" / f"train_{n}.parquet"
                 rows = subset_table(train, scenes, table)
@@ -231,7 +253,8 @@ def main(argv: list[str] | None = None) -> None:
 
 
 def _report(args: argparse.Namespace, decode: DecodeConfig, subsets: dict[int, list[str]], results: dict,
-            complete: bool, build_cost: dict | None, not_run: dict, size_differences: dict | None = None) -> dict:
+            complete: bool, build_cost: dict | None, not_run: dict, skipped: list,
+            size_differences: dict | None = None) -> dict:
     import torch
 
     return {"tiny_smoke_check": bool(args.tiny), "train": str(args.train), "val": str(args.val),
@@ -239,6 +262,7 @@ def _report(args: argparse.Namespace, decode: DecodeConfig, subsets: dict[int, l
             "decode": dataclasses.asdict(decode), "subsets": {str(k): v for k, v in subsets.items()},
             "variants": results, "complete": complete, "torch_threads": torch.get_num_threads(),
             "build_cost": build_cost, "not_run": not_run, "size_differences": size_differences or {},
+            "skipped": skipped,
             "note": "nested seeded subsets of the training houses; val table fixed; CIs: scene bootstrap; "
                     "seconds on a shared machine (compare within this run)"}
 

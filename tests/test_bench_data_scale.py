@@ -42,13 +42,14 @@ def test_resume_keeps_only_points_of_the_same_tables_subsets_and_epochs() -> Non
     assert resumable_points(old, _args(tiny=True), subsets, {"depth": 30}) == {}
 
 
-def test_predicted_cost_scales_the_largest_points_seconds_per_house() -> None:
+def test_predicted_cost_extrapolates_the_measured_training_line() -> None:
     from benchmarks.bench_data_scale import predicted_cost
 
-    results = {"depth": [_point(24, per_house=20.0), _point(96, per_house=25.0)], "obstacle_gradient": [_point(24, per_house=8.0)]}
+    depth = [{**_point(n), "train_seconds": 100.0 + 5.0 * n} for n in (24, 48, 96)]  # 100 s fixed + 5 s per house
+    results = {"depth": depth, "obstacle_gradient": [_point(24, per_house=8.0)]}
     build = {"seconds_per_house": {"build_total": 12.0}}
     got = predicted_cost(results, build, [192], val_houses=6)["192"]
-    assert got["train_seconds_predicted"] == {"depth": 4800.0, "obstacle_gradient": 1536.0}
+    assert got["train_seconds_predicted"] == {"depth": 100.0 + 5.0 * 192, "obstacle_gradient": 8.0 * 192}
     assert got["build_seconds_predicted"] == 12.0 * 198
     assert "build_seconds_predicted" not in predicted_cost(results, None, [192], val_houses=6)["192"]
 
@@ -85,6 +86,10 @@ def test_tiny_run_writes_points_and_resume_does_not_retrain(tmp_path, monkeypatc
     monkeypatch.setattr(train_mod, "train_predictor", no_training)
     main(argv + ["--resume"])
     assert json.loads(out.read_text())["variants"] == first["variants"]
+    main(argv + ["--resume", "--no-train", "--variants", "obstacle_gradient", "depth"])  # depth never trained
+    last = json.loads(out.read_text())
+    assert last["variants"] == first["variants"]
+    assert [(s["variant"], s["houses"]) for s in last["skipped"]] == [("depth", 1), ("depth", 2)]
 
 
 def test_size_pairs_compare_neighbours_and_the_extremes() -> None:
@@ -93,3 +98,10 @@ def test_size_pairs_compare_neighbours_and_the_extremes() -> None:
     assert size_pairs([96, 24, 48]) == [(48, 24), (96, 48), (96, 24)]
     assert size_pairs([24, 48]) == [(48, 24)]
     assert size_pairs([24]) == []
+
+
+def test_training_line_falls_back_to_the_largest_points_rate_when_timings_are_noisy() -> None:
+    from benchmarks.bench_data_scale import train_seconds_fit
+
+    noisy = [{**_point(24, per_house=12.0), "train_seconds": 288.0}, {**_point(48, per_house=5.0), "train_seconds": 240.0}]
+    assert train_seconds_fit(noisy) == (0.0, 5.0)
