@@ -63,3 +63,4 @@ config:
     min_score: null
     min_score_rel: 0.0
     k_min: 1
+    mask_radius: 0.0
