@@ -98,6 +98,8 @@ def main(argv: list[str] | None = None) -> None:
         old = json.loads(Path(args.out).read_text())
         if (old.get("train"), old.get("val"), old.get("tiny_smoke_check")) == (str(args.train), str(args.val), bool(args.tiny)):
             done = {(v, r["seed"]): r for v, x in old.get("variants", {}).items() for r in x["runs"]}
+            # kept runs stay in every partial write, also those of variants not reached yet
+            results = {v: {**x, "complete": False} for v, x in old.get("variants", {}).items() if v in variants}
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         train, val, pano_root = bench_tables(args, root)
