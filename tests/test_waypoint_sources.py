@@ -174,3 +174,23 @@ def test_exported_predictor_source_gives_reachable_cells_of_its_own_map(room, tm
     for w in out.waypoints:
         row, col = cv.world_to_cell(foot[[0, 2]], heading, w.position[[0, 2]])
         assert col >= 0 and reach[int(row), int(col)]
+
+
+def test_footprint_mask_reaches_the_predictor_and_reference_decoding(tmp_path):
+    """nav.footprint_mask: the exported predictor's recorded decoding and the reference's get the
+    embodiment's agent_radius as mask_radius; everything else of the decoding is kept."""
+    pytest.importorskip("onnxruntime")
+    from pipeline.export import save_onnx
+    from pipeline.model.decoding import DecodeConfig
+    from pipeline.model.predictor import ObstaclePredictor, ObstaclePredictorConfig
+
+    torch.manual_seed(1)
+    path = save_onnx(ObstaclePredictor(ObstaclePredictorConfig(d_model=16, heads=2, ff=32, layers=1)),
+                     tmp_path / "predictor.onnx")
+    plain = make_waypoint_source(SourceConfig(predictor_path=str(path)), EMB)
+    wide = make_waypoint_source(SourceConfig(predictor_path=str(path), footprint_mask=True), EMB)
+    assert plain.predictor.decode_config.mask_radius == 0.0
+    assert wide.predictor.decode_config == dataclasses.replace(plain.predictor.decode_config, mask_radius=EMB.agent_radius)
+    ref = make_waypoint_source(SourceConfig(waypoint_source="reference", footprint_mask=True), EMB,
+                               decode_config=DecodeConfig(k=4))
+    assert ref.decode_config == DecodeConfig(k=4, mask_radius=EMB.agent_radius)

@@ -240,12 +240,23 @@ class GTGraphSource:
 
 def make_waypoint_source(config: SourceConfig, embodiment: Embodiment, obstacle_config: Any = None,
                          decode_config: Any = None) -> Any:
-    """The source named by ``config.waypoint_source`` (artifacts loaded once)."""
+    """The source named by ``config.waypoint_source`` (artifacts loaded once).
+
+    The predictor decodes with the settings its export recorded; ``config.footprint_mask`` sets
+    their ``mask_radius`` (and that of ``decode_config``, for the reference) to the embodiment's
+    ``agent_radius``.
+    """
     name = config.waypoint_source
+    radius = float(embodiment.agent_radius) if config.footprint_mask else 0.0
+    if decode_config is not None and config.footprint_mask:
+        decode_config = dataclasses.replace(decode_config, mask_radius=radius)
     if name == "predictor":
         from pipeline.predict import WaypointPredictor  # noqa: PLC0415
 
-        return PredictorSource(WaypointPredictor(config.predictor_path), embodiment)
+        predictor = WaypointPredictor(config.predictor_path)
+        if config.footprint_mask:
+            predictor.decode_config = dataclasses.replace(predictor.decode_config, mask_radius=radius)
+        return PredictorSource(predictor, embodiment)
     if name == "depth":
         return DepthSource(config.depth_checkpoint, decode_config)
     if name == "reference":

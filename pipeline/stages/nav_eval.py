@@ -232,8 +232,6 @@ def main() -> None:
 
     obstacle_cfg = obstacle_config(params)
     decode_cfg = build(DecodeConfig, section(params, "evaluate").get("decode", {}), "evaluate.decode")
-    if source_cfg.footprint_mask:
-        decode_cfg = dataclasses.replace(decode_cfg, mask_radius=float(body.agent_radius))
     source = make_waypoint_source(source_cfg, body, obstacle_cfg, decode_cfg)
     policy = make_policy(cfg, switches, nav_cfg.max_decisions, CACHE_DIR)
     settings = {
