@@ -130,7 +130,7 @@ def size_differences(points: list[dict], val: Path, decode: DecodeConfig, boot: 
     """Paired scene-bootstrap CIs of (more houses - fewer houses) for %Open and Avg_Score, from the
     points' kept best checkpoints scored on the same val nodes (evaluate stage's code); a tie when
     the interval contains 0. Points whose checkpoint is gone are left out."""
-    from pipeline.evaluate_model import model_logits, paired_differences, score_logits
+    from pipeline.evaluate_model import mask_column, model_logits, paired_differences, score_logits
     from pipeline.waypoint_table import load_waypoint_arrays
 
     arrays = load_waypoint_arrays(val)
@@ -140,9 +140,8 @@ def size_differences(points: list[dict], val: Path, decode: DecodeConfig, boot: 
         if not ckpt or not Path(ckpt).is_file():
             continue
         logits, kind = model_logits(ckpt, arrays, "gradient", 64, panorama_root)
-        mask_key = None if kind == "depth" else f"obstacle_{kind}"
         key = f"{p['houses']} houses"
-        scored[key] = score_logits(key, key, arrays, logits, mask_key, decode, boot, 0)
+        scored[key] = score_logits(key, key, arrays, logits, mask_column("input", kind), decode, boot, 0)
     pairs = [(f"{a} houses", f"{b} houses") for a, b in size_pairs([p["houses"] for p in points])]
     return paired_differences(scored, pairs, arrays, boot, 0)
 

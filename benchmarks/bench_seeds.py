@@ -147,7 +147,7 @@ def footprint_decode(params: dict, decode: DecodeConfig) -> DecodeConfig | None:
     from pipeline.stages.evaluate import FootprintRows  # noqa: PLC0415
 
     rows = build(FootprintRows, section(params, "evaluate").get("footprint_rows", {}), "evaluate.footprint_rows")
-    return dataclasses.replace(decode, mask_radius=rows.metres(params)) if rows.rows else None
+    return rows.decode(decode, params)
 
 
 def _write(args: argparse.Namespace, decode: DecodeConfig, results: dict, complete: bool) -> None:

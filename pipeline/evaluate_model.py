@@ -218,6 +218,18 @@ def difference_notes(diffs: Mapping[str, Mapping[str, Mapping[str, Any]]], level
     return lines
 
 
+def mask_column(mask: str, kind: str) -> str | None:
+    """The table column of the reachability mask: ``mask`` ``input`` = the map the model reads
+    (none for the depth input, as DC-VLN), ``none``, or ``gradient`` / ``height``."""
+    if mask == "input":
+        return None if kind == "depth" else f"obstacle_{kind}"
+    if mask == "none":
+        return None
+    if mask in ("gradient", "height"):
+        return f"obstacle_{mask}"
+    raise InputError(f"--mask: expected input, none, gradient or height, got {mask!r}")
+
+
 def evaluate_model(model: str | Path, table: str | Path, mask: str = "input", input_map: str = "gradient",
                    decode: DecodeConfig = DecodeConfig(), boot: BootstrapConfig = BootstrapConfig(), seed: int = 0,
                    batch_size: int = 64, panorama_root: str | Path | None = None) -> dict[str, Any]:
@@ -232,14 +244,7 @@ def evaluate_model(model: str | Path, table: str | Path, mask: str = "input", in
     arrays = load_waypoint_arrays(table)
     root = panorama_root if panorama_root is not None else _default_root(Path(table))
     logits, kind = model_logits(model, arrays, input_map, batch_size, root)
-    if mask == "input":
-        mask_key = None if kind == "depth" else f"obstacle_{kind}"
-    elif mask == "none":
-        mask_key = None
-    elif mask in ("gradient", "height"):
-        mask_key = f"obstacle_{mask}"
-    else:
-        raise InputError(f"--mask: expected input, none, gradient or height, got {mask!r}")
+    mask_key = mask_column(mask, kind)
     scored = score_logits(Path(str(model)).stem, str(model), arrays, logits, mask_key, decode, boot, seed)
     return {"model": str(model), "table": str(table), "input": kind, "mask": mask_key or "none",
             "decode": dataclasses.asdict(decode), "n_boot": boot.n_boot, **scored.metrics}

@@ -62,6 +62,14 @@ class FootprintRows:
         """The radius in metres (``agent``: ``embodiment(params).agent_radius``)."""
         return float(embodiment(params).agent_radius) if self.radius == "agent" else float(self.radius)
 
+    def decode(self, base: DecodeConfig, params: dict[str, Any]) -> DecodeConfig | None:
+        """``base`` with this radius as ``mask_radius`` (validated), or None when no row is set."""
+        if not self.rows:
+            return None
+        out = dataclasses.replace(base, mask_radius=self.metres(params))
+        out.validate()
+        return out
+
 
 @dataclasses.dataclass(frozen=True)
 class EvaluateStage:
@@ -181,9 +189,7 @@ def run(params: dict[str, Any], paths: EvalPaths = EvalPaths(), stage_name: str 
     if stage.chosen_on_train():
         chosen, choice = _train_thresholds(stage, paths)
         thresholds = {k: {**thresholds, **chosen}[k] for k in stage.threshold_rows}
-    radius = stage.footprint_rows.metres(params) if stage.footprint_rows.rows else 0.0
-    footprint = dataclasses.replace(stage.decode, mask_radius=radius)
-    footprint.validate()
+    footprint = stage.footprint_rows.decode(stage.decode, params)
     scored: dict[str, Scored] = {}
     for key, (label, variant, mask_key) in progress(ROWS.items(), f"{stage_name} rows", len(ROWS)):
         if variant is None:
@@ -198,7 +204,7 @@ def run(params: dict[str, Any], paths: EvalPaths = EvalPaths(), stage_name: str 
             scored[key + THRESHOLD_SUFFIX] = score_logits(key + THRESHOLD_SUFFIX, f"{label}, threshold decoding", arrays,
                                                           logits, mask_key, thresholds[key], stage.bootstrap, seed)
         if key in stage.footprint_rows.rows:
-            scored[key + FOOTPRINT_SUFFIX] = score_logits(key + FOOTPRINT_SUFFIX, f"{label}, footprint mask (r {radius:.2f} m)",
+            scored[key + FOOTPRINT_SUFFIX] = score_logits(key + FOOTPRINT_SUFFIX, f"{label}, footprint mask (r {footprint.mask_radius:.2f} m)",
                                                           arrays, logits, mask_key, footprint, stage.bootstrap, seed)
     diffs = paired_differences(scored, CLAIMS, arrays, stage.bootstrap, seed)
     diffs.update(paired_differences(scored, threshold_claims(list(thresholds)), arrays, stage.bootstrap, seed, HEADLINE_KEYS))
