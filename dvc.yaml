@@ -138,35 +138,50 @@ stages:
       - reports/obstacle_maps.json:
           cache: false
 
-  train:
-    foreach: [obstacle_gradient, obstacle_height, depth]
-    do:
-      cmd: python -m pipeline.stages.train ${item}
-      deps:
-        - pipeline/stages/train.py
-        - pipeline/stages/common.py
-        - pipeline/model
-        - pipeline/waypoint_table.py
-        - pipeline/panorama_store.py
-        - pipeline/conventions.py
-        - pipeline/io.py
-        - pipeline/params.py
-        - data/waypoints
-        - data/panoramas
-      params:
-        - seed
-        - embodiment
-        - train
-      outs:
-        - models/${item}/best.ckpt
-        - models/${item}/last.ckpt
-        - reports/training/${item}/metrics.csv:
-            cache: false
-        - reports/training/${item}/run.json:
-            cache: false
-      metrics:
-        - reports/training/${item}/summary.json:
-            cache: false
+  train:   # every variant of train.variants; add a new variant's outs here too
+    cmd: python -m pipeline.stages.train
+    deps:
+      - pipeline/stages/train.py
+      - pipeline/stages/common.py
+      - pipeline/model
+      - pipeline/tracking.py
+      - pipeline/waypoint_table.py
+      - pipeline/panorama_store.py
+      - pipeline/conventions.py
+      - pipeline/io.py
+      - pipeline/params.py
+      - data/waypoints
+      - data/panoramas
+    params:
+      - seed
+      - embodiment
+      - train
+    outs:
+      - models/obstacle_gradient/best.ckpt
+      - models/obstacle_gradient/last.ckpt
+      - reports/training/obstacle_gradient/metrics.csv:
+          cache: false
+      - reports/training/obstacle_gradient/run.json:
+          cache: false
+      - models/obstacle_height/best.ckpt
+      - models/obstacle_height/last.ckpt
+      - reports/training/obstacle_height/metrics.csv:
+          cache: false
+      - reports/training/obstacle_height/run.json:
+          cache: false
+      - models/depth/best.ckpt
+      - models/depth/last.ckpt
+      - reports/training/depth/metrics.csv:
+          cache: false
+      - reports/training/depth/run.json:
+          cache: false
+    metrics:
+      - reports/training/obstacle_gradient/summary.json:
+          cache: false
+      - reports/training/obstacle_height/summary.json:
+          cache: false
+      - reports/training/depth/summary.json:
+          cache: false
 
   evaluate:
     cmd: python -m pipeline.stages.evaluate
@@ -174,7 +189,7 @@ stages:
       - pipeline/stages/evaluate.py
       - pipeline/evaluate_model.py
       - pipeline/predict.py
-      - pipeline/stages/train.py
+      - pipeline/tracking.py
       - pipeline/stages/common.py
       - pipeline/metrics
       - pipeline/model
@@ -218,7 +233,6 @@ stages:
       - pipeline/stages/obstacle_maps.py
       - pipeline/far_context.py
       - pipeline/stages/waypoints.py
-      - pipeline/stages/train.py
       - pipeline/stages/common.py
       - pipeline/scenes
       - pipeline/navigability.py
@@ -255,7 +269,7 @@ stages:
       - pipeline/stages/holdout_data.py
       - pipeline/evaluate_model.py
       - pipeline/predict.py
-      - pipeline/stages/train.py
+      - pipeline/tracking.py
       - pipeline/stages/common.py
       - pipeline/metrics
       - pipeline/model
@@ -290,7 +304,7 @@ stages:
     cmd: python -m pipeline.stages.export
     deps:
       - pipeline/stages/export.py
-      - pipeline/stages/train.py
+      - pipeline/tracking.py
       - pipeline/stages/common.py
       - pipeline/export.py
       - pipeline/model
@@ -380,7 +394,7 @@ stages:
     deps:
       - pipeline/stages/nav_eval.py
       - pipeline/stages/common.py
-      - pipeline/stages/train.py
+      - pipeline/tracking.py
       - pipeline/nav
       - pipeline/metrics
       - pipeline/model

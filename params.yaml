@@ -112,6 +112,8 @@ waypoints:
     skip_closer_in_row: true
 
 train:
+  workers: 2                   # variants trained side by side in processes (stage only: not a model setting)
+  torch_threads: 1             # torch threads per training process: models depend on it, not on the cores
   common:
     seed: null                 # training seed; null = derived from `seed` and the variant name
     loss: mse                  # mse (DC-VLN) | ce | masked_ce: mse measured best (reports/benchmarks/training_choices.json)

@@ -203,7 +203,7 @@ def train_epoch_estimate(model: nn.Module, nodes: int | None, batch: int = 32, s
 def build_model(ckpt: str | None) -> tuple[nn.Module, str]:
     """Trained predictor from ``ckpt``, else the default-config ObstaclePredictor (random weights)."""
     if ckpt:
-        from pipeline.model.lightning_module import load_predictor
+        from pipeline.model.checkpoint import load_predictor
 
         return load_predictor(ckpt), f"checkpoint {ckpt}"
     from pipeline.model.predictor import ObstaclePredictor, ObstaclePredictorConfig

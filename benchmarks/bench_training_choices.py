@@ -16,8 +16,7 @@ import time
 from pathlib import Path
 
 from pipeline.io import write_json
-from pipeline.params import build, load_params, section
-from pipeline.stages.train import deep_merge
+from pipeline.params import build, deep_merge, load_params, section
 from pipeline.model.lightning_module import TrainConfig
 from pipeline.model.train import train_predictor
 

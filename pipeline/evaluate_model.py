@@ -102,7 +102,7 @@ def checkpoint_logits(ckpt: str | Path, arrays: Mapping[str, Any], batch_size: i
     import torch
 
     from pipeline.model.datamodule import WaypointDataset
-    from pipeline.model.lightning_module import config_from_dict, load_checkpoint, load_predictor
+    from pipeline.model.checkpoint import config_from_dict, load_checkpoint, load_predictor
 
     model = load_predictor(ckpt)  # InputError on a missing, corrupt or mismatched checkpoint
     config = config_from_dict(load_checkpoint(ckpt)["hyper_parameters"]["config"], source=str(ckpt))

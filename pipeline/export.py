@@ -91,7 +91,7 @@ def load_checkpoint_module(
     if not p.is_file():
         raise InputError(f"checkpoint not found: {p}")
     if loader is None:
-        from pipeline.model.lightning_module import load_predictor as loader  # noqa: PLC0415
+        from pipeline.model.checkpoint import load_predictor as loader  # noqa: PLC0415
     try:
         module = loader(str(p))
     except InputError:

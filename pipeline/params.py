@@ -7,6 +7,7 @@ with a message that names ``params.yaml``, the dotted key and what was expected.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import types
 import typing
@@ -35,6 +36,14 @@ def load_params(path: str | Path = PARAMS_FILE) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ParamsError(f"{p}: expected a mapping of sections at top level, got {type(data).__name__}")
     return data
+
+
+def deep_merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    """``override`` on top of ``base``, recursively for nested mappings (neither is modified)."""
+    out = copy.deepcopy(base)
+    for k, v in override.items():
+        out[k] = deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else copy.deepcopy(v)
+    return out
 
 
 def section(params: dict[str, Any], name: str, source: str = str(PARAMS_FILE)) -> dict[str, Any]:

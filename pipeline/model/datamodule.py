@@ -1,4 +1,5 @@
-"""LightningDataModule over the waypoint tables ``data/waypoints/{train,val_unseen}.parquet``.
+"""The dataset over the waypoint tables ``data/waypoints/{train,val_unseen}.parquet`` (no Lightning:
+evaluation reads it too; the Lightning wrapper is :class:`pipeline.model.lightning_module.WaypointDataModule`).
 
 Tables are read only through :func:`pipeline.waypoint_table.load_waypoint_arrays`. The model
 input is chosen by ``DataConfig.input``:
@@ -32,15 +33,13 @@ import dataclasses
 from pathlib import Path
 from typing import Any, Literal
 
-import lightning as L
 import numpy as np
 import torch
 from torch.nn import functional as F
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import Dataset
 
 from pipeline.conventions import NUM_ANGLES, NUM_VIEWS, ROWS_PER_VIEW
 from pipeline.io import InputError
-from pipeline.waypoint_table import load_waypoint_arrays
 
 InputKind = Literal["gradient", "height", "depth"]
 MaskKind = Literal["input", "gradient", "height", "none"]
@@ -159,42 +158,3 @@ def rotate_item(item: dict[str, torch.Tensor], k: int, views: bool) -> dict[str,
     out = {key: torch.roll(v, rows, dims=0) for key, v in item.items() if key != "input"}
     out["input"] = torch.roll(item["input"], k if views else rows, dims=0)
     return out
-
-
-class WaypointDataModule(L.LightningDataModule):
-    """Train / validation loaders over two waypoint tables."""
-
-    def __init__(self, train_path: str | Path, val_path: str | Path, config: DataConfig = DataConfig()) -> None:
-        super().__init__()
-        config.validate()
-        self.train_path = Path(train_path)
-        self.val_path = Path(val_path)
-        self.config = config
-        self.train_set: WaypointDataset | None = None
-        self.val_set: WaypointDataset | None = None
-
-    def setup(self, stage: str | None = None) -> None:
-        """Load the tables once (idempotent)."""
-        if self.train_set is None and stage in (None, "fit"):
-            self.train_set = WaypointDataset(load_waypoint_arrays(self.train_path), self.config, rotate=self.config.rotate)
-        if self.val_set is None and stage in (None, "fit", "validate"):
-            self.val_set = WaypointDataset(load_waypoint_arrays(self.val_path), self.config, rotate=False)
-        for path, ds in ((self.train_path, self.train_set), (self.val_path, self.val_set)):
-            if ds is not None and len(ds) == 0:
-                raise InputError(f"waypoint table {path} has no rows")
-
-    def _loader(self, ds: WaypointDataset | None, shuffle: bool) -> DataLoader:
-        assert ds is not None, "call setup() first"
-        return DataLoader(
-            ds,
-            batch_size=self.config.batch_size,
-            shuffle=shuffle,
-            num_workers=self.config.num_workers,
-            persistent_workers=self.config.num_workers > 0,
-        )
-
-    def train_dataloader(self) -> DataLoader:
-        return self._loader(self.train_set, shuffle=True)
-
-    def val_dataloader(self) -> DataLoader:
-        return self._loader(self.val_set, shuffle=False)

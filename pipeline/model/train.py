@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -26,7 +25,7 @@ from lightning.pytorch.callbacks import Callback, ModelCheckpoint
 from lightning.pytorch.loggers import CSVLogger, MLFlowLogger
 
 from pipeline.io import write_json
-from pipeline.model.datamodule import WaypointDataModule
+from pipeline.model.lightning_module import WaypointDataModule
 from pipeline.model.lightning_module import (  # noqa: F401  (load_* re-exported)
     TrainConfig,
     WaypointModule,
@@ -35,18 +34,10 @@ from pipeline.model.lightning_module import (  # noqa: F401  (load_* re-exported
     load_predictor,
 )
 from pipeline.params import build, load_params, section
+from pipeline.tracking import git_commit
 
 CKPT_BEST = "best"
 CKPT_LAST = "last"
-
-
-def git_commit() -> str:
-    """HEAD commit of the working folder's repository, or ``'unknown'``."""
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=True)
-        return out.stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
 
 
 class EpochProgress(Callback):

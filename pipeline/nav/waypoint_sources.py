@@ -167,7 +167,7 @@ class DepthSource:
 
     def __init__(self, checkpoint: str | Path, decode_config: Any = None) -> None:
         from pipeline.model.decoding import DecodeConfig  # noqa: PLC0415
-        from pipeline.model.lightning_module import config_from_dict, load_checkpoint, load_predictor  # noqa: PLC0415
+        from pipeline.model.checkpoint import config_from_dict, load_checkpoint, load_predictor  # noqa: PLC0415
 
         ckpt = load_checkpoint(checkpoint)
         config = config_from_dict(ckpt["hyper_parameters"]["config"], source=str(checkpoint))

@@ -35,7 +35,7 @@ from pipeline.model.decoding import DecodeConfig
 from pipeline.params import ParamsError, build, embodiment, section
 from pipeline.predictions import write_predictions
 from pipeline.stages.common import derived_seed, global_seed, print_summary, progress, stage_params
-from pipeline.stages.train import tracking_uri
+from pipeline.tracking import tracking_uri
 from pipeline.waypoint_table import load_waypoint_arrays
 
 SPLIT = "val_unseen"
@@ -295,7 +295,7 @@ def main() -> None:
 def _log_mlflow(scored: dict[str, Scored], diffs: dict, stage: EvaluateStage, paths: EvalPaths, stage_name: str) -> None:
     import mlflow
 
-    from pipeline.model.train import git_commit
+    from pipeline.tracking import git_commit
 
     mlflow.set_tracking_uri(tracking_uri())
     mlflow.set_experiment("waypoint_predictor")

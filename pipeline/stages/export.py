@@ -19,7 +19,7 @@ from pipeline.export import ExportConfig, ParityError, export_model, load_checkp
 from pipeline.io import atomic_path, write_json
 from pipeline.params import build, section
 from pipeline.stages.common import print_summary, stage_params
-from pipeline.stages.train import tracking_uri
+from pipeline.tracking import tracking_uri
 from pipeline.waypoint_table import load_waypoint_arrays
 
 EXPORT_DIR = Path("models/export")

@@ -25,9 +25,8 @@ from typing import Any, Iterator
 import yaml
 
 from pipeline.io import InputError, atomic_path, write_text
-from pipeline.params import build, section
+from pipeline.params import build, deep_merge, section
 from pipeline.stages.common import print_summary, stage_params, timed
-from pipeline.stages.train import deep_merge
 
 HOLDOUT_DIR = Path("data/holdout")
 SPLIT = "holdout"

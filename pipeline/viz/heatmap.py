@@ -47,6 +47,9 @@ def polar_axes(fig: Figure, *args: int) -> Axes:
     ax.set_theta_zero_location("N")
     ax.set_theta_direction(-1)
     ax.set_ylim(0.0, MAX_RANGE)
+    # few ticks: polar tick labels are most of a figure's drawing time (about half)
+    ax.set_xticks(np.deg2rad(np.arange(0, 360, 90)))
+    ax.set_yticks(np.arange(1.0, MAX_RANGE, 1.0))
     return ax
 
 
