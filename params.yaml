@@ -140,7 +140,7 @@ train:
     depth: {model: depth, data: {input: depth, mask: input}}
 
 evaluate:
-  figure_nodes: 6
+  figure_nodes: 4
   batch_size: 64
   decode: {k: 5, nms_rows: 5, nms_cols: 7, include_first: true, min_score: null, min_score_rel: 0.0, k_min: 1}   # fixed K = 5 (the paper's); min_score (logit, heatmap units) / min_score_rel (x first pick) make k a cap
   bootstrap: {n_boot: 2000, level: 0.95, min_scenes: 5, block_m: 8.0}   # CIs resampling scenes (8 m blocks below 5 scenes) and nodes
@@ -156,7 +156,7 @@ holdout:                    # real meshes no predictor trains on: stages holdout
   pattern: hospital_two_floors_collision.glb
   up_axis: z
   scale: 1.0
-  max_nodes: 200              # rendered + scored nodes per scene (seeded sample of the whole graph); 0 = all
+  max_nodes: 150              # rendered + scored nodes per scene (seeded sample of the whole graph); 0 = all
   navigability: {}            # overrides of the main sections for this set (embodiment, graphs,
   render: {workers: 1}        #   obstacle_maps and waypoints.heatmap are the main ones)
   waypoints: {figure_nodes: 2}
@@ -167,7 +167,7 @@ export:
   config: {example_batch: 2, max_batch: 4096, parity_batches: [1, 7], atol: 1.0e-4}
 
 episodes:                   # R2R-like episodes with generated instructions (pipeline/nav/episode_gen.py, instructions.py)
-  counts: {train: 200, val_unseen: 200}   # per split, spread evenly over the split's scenes
+  counts: {train: 100, val_unseen: 200}   # per split, spread evenly over the split's scenes (train: statistics only, nothing downstream reads it)
   workers: 2
   reference: ../shared/data/r2r_ce/val_unseen/val_unseen.json.gz   # statistics beside R2R-CE ("" = none)
   figures: true
@@ -199,7 +199,7 @@ nav_reference:              # reference agents on the generated episodes (framin
   split: val_unseen
   agents: [oracle, random_waypoint, forward_only]
   max_episodes: 60          # seeded sample of the split (0 = all); = nav.max_episodes: the same episodes as nav_eval (paired rows)
-  figures: 3                # top-down trajectory figures of the first N sampled episodes, per agent
+  figures: 2                # top-down trajectory figures of the first N sampled episodes, per agent
   n_boot: 2000              # bootstrap resamples of scenes per 95 % CI
 
 nav:                        # the MLLM navigator (issue 8): policy, episodes, API; navigator keys below
@@ -217,7 +217,7 @@ nav:                        # the MLLM navigator (issue 8): policy, episodes, AP
   episodes_path: ""         # or a VLN-CE R2R-CE / RxR-CE file (scenes matched by scan id)
   gt_path: ""               # "" = <episodes>_gt.json.gz beside it when present
   languages: []             # RxR-CE language filter, e.g. [en-US, en-IN] ([] = all)
-  figures: 6                # trajectory figures of the first N episodes
+  figures: 4                # trajectory figures of the first N episodes
   n_boot: 2000
   prices:                   # USD per 1M tokens (reasoning tokens are billed as output)
     gpt-5-mini: {input: 0.25, cached_input: 0.025, output: 2.0}

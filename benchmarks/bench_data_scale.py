@@ -20,11 +20,15 @@ checkpoints, cost predictions, figure) without training anything.
 ``--panorama-root`` is the folder the tables' panorama paths are relative to (the depth variant
 reads the panoramas; a table built in a work clone needs the clone's root). ``--build-cost`` embeds
 a ``benchmarks/bench_build_cost.py`` JSON of the same table's build (render seconds per house);
-``--not-run`` records sizes left out and predicts their cost from the measured per-house seconds.
+``--not-run`` records sizes left out and predicts their cost from the measured per-house seconds;
+``--skip-train depth:192`` leaves one point out the same way. When the table grows (a larger
+build of the same houses plus new ones), ``--resume`` keeps the report's subsets and extends the
+largest with new houses (:func:`nested_scene_subsets`), so the trained points stay valid; check
+that the old houses' rows did not change in the larger build.
 
 Usage: ``python -m benchmarks.bench_data_scale [--houses 6 12 24] [--variants obstacle_gradient depth]
 [--train data/waypoints/train.parquet] [--panorama-root DIR] [--build-cost JSON] [--not-run 192]
-[--epochs N] [--resume] [--tiny]``
+[--skip-train VARIANT:HOUSES ...] [--epochs N] [--resume] [--tiny]``
 """
 
 from __future__ import annotations
@@ -54,14 +58,40 @@ from pipeline.waypoint_table import read_waypoint_table
 FIGURE = Path("reports/figures/data_scale.png")
 
 
-def nested_scene_subsets(scene_ids: list[str], sizes: list[int], seed: int) -> dict[int, list[str]]:
-    """{size: scenes}: prefixes of one seeded permutation, so every subset contains the smaller ones."""
+def nested_scene_subsets(scene_ids: list[str], sizes: list[int], seed: int,
+                         keep: dict[int, list[str]] | None = None) -> dict[int, list[str]]:
+    """{size: scenes}: prefixes of one seeded permutation, so every subset contains the smaller ones.
+
+    ``keep`` (a previous report's subsets, e.g. built on a smaller table) is taken as it is for
+    its sizes when those subsets are nested and inside ``scene_ids``; larger sizes then extend the
+    largest kept subset with a seeded permutation of the other houses, so points already trained
+    stay valid when the table grows.
+    """
     ids = sorted(set(scene_ids))
     for n in sizes:
         if not 1 <= n <= len(ids):
             raise SystemExit(f"--houses {n}: the training table has {len(ids)} houses (sizes must be 1..{len(ids)})")
-    order = [ids[i] for i in np.random.default_rng(seed).permutation(len(ids))]
-    return {n: sorted(order[:n]) for n in sizes}
+    kept = {int(n): sorted(v) for n, v in (keep or {}).items() if int(n) in sizes}
+    chain = [set(kept[n]) for n in sorted(kept)]
+    usable = bool(kept) and all(len(kept[n]) == n for n in kept) and chain[-1] <= set(ids) \
+        and all(a <= b for a, b in zip(chain, chain[1:]))
+    rng = np.random.default_rng(seed)
+    if not usable:
+        order = [ids[i] for i in rng.permutation(len(ids))]
+        return {n: sorted(order[:n]) for n in sizes}
+    base = max(kept)
+    rest = sorted(set(ids) - set(kept[base]))
+    order = list(kept[base]) + [rest[i] for i in rng.permutation(len(rest))]
+    out = {}
+    for n in sizes:
+        if n in kept:
+            out[n] = kept[n]
+        elif n > base:
+            out[n] = sorted(order[:n])
+        else:
+            raise SystemExit(f"--houses {n}: smaller than the kept {base}-house subset but not one of the kept sizes "
+                             f"{sorted(kept)}; run without --resume to draw new subsets")
+    return out
 
 
 def subset_table(train: Path, scenes: list[str], out: Path) -> int:
@@ -182,6 +212,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--panorama-root", default=None, help="root of the tables' panorama paths (default: the repository)")
     ap.add_argument("--build-cost", default=None, help="a bench_build_cost JSON of the --train table's build, embedded")
     ap.add_argument("--not-run", type=int, nargs="*", default=[], help="sizes left out (their cost is predicted)")
+    ap.add_argument("--skip-train", nargs="*", default=[], metavar="VARIANT:HOUSES",
+                    help="points not trained (kept from --resume if there, else recorded as skipped with a predicted cost)")
     ap.add_argument("--models-dir", default=None,
                     help="keep the best checkpoints here (needed for the paired size differences after --resume); default: a temp folder")
     ap.add_argument("--resume", action="store_true", help="keep the points already in --out (same tables, epochs, subsets)")
@@ -206,10 +238,10 @@ def main(argv: list[str] | None = None) -> None:
             pano_root = Path(args.panorama_root)
         scene_ids = read_waypoint_table(train)["scene_id"].to_pylist()
         val_houses = len(set(read_waypoint_table(val)["scene_id"].to_pylist()))
-        subsets = nested_scene_subsets(scene_ids, sorted(args.houses), derived_seed(global_seed(params), "data_scale"))
-        done = {}
-        if args.resume and Path(args.out).is_file():
-            done = resumable_points(json.loads(Path(args.out).read_text()), args, subsets, epochs)
+        old = json.loads(Path(args.out).read_text()) if args.resume and Path(args.out).is_file() else {}
+        keep = {int(n): v for n, v in old.get("subsets", {}).items()} if old else None
+        subsets = nested_scene_subsets(scene_ids, sorted(args.houses), derived_seed(global_seed(params), "data_scale"), keep)
+        done = resumable_points(old, args, subsets, epochs) if old else {}
         extra = {"build_cost": build_cost, "not_run": {}, "skipped": []}
         for v in args.variants:
             base = variant_config(params, v)
@@ -219,8 +251,9 @@ def main(argv: list[str] | None = None) -> None:
                     points.append(done[(v, n)])
                     results[v] = points
                     continue
-                if args.no_train:
-                    extra["skipped"].append({"variant": v, "houses": n, "reason": "not trained (--no-train): over the time budget"})
+                if args.no_train or f"{v}:{n}" in args.skip_train:
+                    flag = "--no-train" if args.no_train else "--skip-train"
+                    extra["skipped"].append({"variant": v, "houses": n, "reason": f"not trained ({flag}): over the time budget"})
                     continue
                 table = root / "tables" / f"train_{n}.parquet"
                 rows = subset_table(train, scenes, table)
@@ -247,6 +280,10 @@ def main(argv: list[str] | None = None) -> None:
         extra["size_differences"] = {v: size_differences(pts, val, decode, BootstrapConfig(n_boot=args.n_boot), pano_root)
                                      for v, pts in results.items()}
     extra["not_run"] = predicted_cost(results, build_cost, args.not_run, val_houses)
+    for row in extra["skipped"]:  # the training cost a skipped point would have had, from the same fit
+        if results.get(row["variant"]):
+            a, b = train_seconds_fit(results[row["variant"]])
+            row["train_seconds_predicted"] = round(a + b * row["houses"], 0)
     write_json(Path(args.out), _report(args, decode, subsets, results, complete=True, **extra))
     plot_curve(results, Path(args.figure))
 

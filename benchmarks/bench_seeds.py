@@ -7,8 +7,8 @@ Settings are the variants of params.yaml (``train.common`` + ``train.variants``)
 (decoding of ``evaluate.decode``, mask = the input map, none for depth; map-masked variants also
 with the footprint mask of ``evaluate.footprint_rows``: ``footprint`` per run, and ``--resume``
 retrains a kept run that lacks it). Models and MLflow runs go
-to a temporary folder. Full scale (the default tables and epochs) costs about 3 x the three
-``train@`` stages; ``--tiny`` runs the same code on small synthetic tables for one epoch (a smoke
+to a temporary folder. Full scale (the default tables and epochs) costs about 3 x the
+``train`` stage; ``--tiny`` runs the same code on small synthetic tables for one epoch (a smoke
 check of the script, not a result).
 
 Usage: ``python -m benchmarks.bench_seeds [--seeds 0 1 2] [--variants ...] [--epochs N] [--tiny]``

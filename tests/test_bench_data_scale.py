@@ -18,6 +18,22 @@ def test_subsets_are_nested_seeded_and_bounded() -> None:
         nested_scene_subsets(ids, [48], seed=7)
 
 
+def test_a_grown_table_keeps_the_trained_subsets_and_extends_the_largest() -> None:
+    small = [f"house_{i:03d}" for i in range(24)]
+    large = [f"house_{i:03d}" for i in range(60)]
+    old = nested_scene_subsets(small, [6, 12, 24], seed=7)
+    grown = nested_scene_subsets(large, [6, 12, 24, 48], seed=7, keep=old)
+    assert all(grown[n] == old[n] for n in (6, 12, 24))
+    assert set(old[24]) < set(grown[48]) <= set(large) and len(grown[48]) == 48
+    assert grown == nested_scene_subsets(large, [6, 12, 24, 48], seed=7, keep=old)
+    # a kept subset that is not inside the table (or not nested) is not kept: fresh subsets
+    stray = {6: old[6][:-1] + ["house_999"], 12: old[12], 24: old[24]}
+    assert nested_scene_subsets(large, [6, 12, 24, 48], seed=7, keep=stray) == \
+        nested_scene_subsets(large, [6, 12, 24, 48], seed=7)
+    with pytest.raises(SystemExit, match="kept"):
+        nested_scene_subsets(large, [8, 24, 48], seed=7, keep=old)
+
+
 def _args(**kw):
     import argparse
 

@@ -159,9 +159,10 @@ def _figures(split: str, samples: list, candidates: list[tuple[str, str]], count
     from pipeline.viz.panorama import save_node_figure
 
     by_key = {(s[0], s[1]): s for s in samples}
+    navs: dict[str, NavigabilityModel] = {}
     for key in [c for c in candidates if c in by_key][:count]:
         scene_id, node_id, gt, grad, hgt = by_key[key]
-        nav = NavigabilityModel.load(nav_path(scene_id))
+        nav = navs.get(scene_id) or navs.setdefault(scene_id, NavigabilityModel.load(nav_path(scene_id)))
         stem = FIGURES_DIR / f"{split}_{scene_id}_{node_id}"
         with PanoramaReader(panorama_path("data/panoramas", scene_id)) as reader:
             j = reader.index(node_id)
