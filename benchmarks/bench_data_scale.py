@@ -107,7 +107,9 @@ def resumable_points(old: dict, args: argparse.Namespace, subsets: dict[int, lis
                      epochs: dict[str, int]) -> dict[tuple[str, int], dict]:
     """{(variant, houses): point} of a previous report that may be kept: same tables and smoke flag,
     the same subset of that size and the variant's epochs (a point trained otherwise is dropped)."""
-    if (old.get("train"), old.get("val"), old.get("tiny_smoke_check")) != (str(args.train), str(args.val), bool(args.tiny)):
+    same = lambda a, b: a is not None and Path(a).resolve() == Path(b).resolve()  # noqa: E731  (relative or absolute)
+    if not (same(old.get("train"), args.train) and same(old.get("val"), args.val)) \
+            or bool(old.get("tiny_smoke_check")) != bool(args.tiny):
         return {}
     old_subsets = old.get("subsets", {})
     return {(v, p["houses"]): p for v, points in old.get("variants", {}).items() for p in points

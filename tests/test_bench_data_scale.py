@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from benchmarks.bench_data_scale import nested_scene_subsets
@@ -56,6 +58,8 @@ def test_resume_keeps_only_points_of_the_same_tables_subsets_and_epochs() -> Non
     assert set(kept) == {("depth", 24)}  # 48 had other houses; obstacle_gradient other epochs
     assert resumable_points(old, _args(train="other.parquet"), subsets, {"depth": 30}) == {}
     assert resumable_points(old, _args(tiny=True), subsets, {"depth": 30}) == {}
+    # the same table named by an absolute path resumes too
+    assert set(resumable_points(old, _args(val=str(Path("v.parquet").resolve())), subsets, {"depth": 30})) == {("depth", 24)}
 
 
 def test_predicted_cost_extrapolates_the_measured_training_line() -> None:
