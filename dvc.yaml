@@ -197,6 +197,7 @@ stages:
       - pipeline/viz
       - pipeline/waypoint_table.py
       - pipeline/panorama_store.py
+      - pipeline/obstacle_map.py         # evaluate.ledge_rows: cell heights and the ledge rule
       - pipeline/conventions.py
       - pipeline/io.py
       - pipeline/params.py
@@ -209,6 +210,7 @@ stages:
     params:
       - seed
       - embodiment
+      - obstacle_maps          # evaluate.ledge_rows: the cell heights of the maps
       - train
       - evaluate
     outs:
@@ -277,6 +279,7 @@ stages:
       - pipeline/viz
       - pipeline/waypoint_table.py
       - pipeline/panorama_store.py
+      - pipeline/obstacle_map.py         # evaluate.ledge_rows (map settings: data/holdout/params.yaml)
       - pipeline/conventions.py
       - pipeline/io.py
       - pipeline/params.py

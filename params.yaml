@@ -150,6 +150,13 @@ evaluate:
   footprint_rows:             # extra "…, footprint mask" rows (not in the paper): an obstacle cell also blocks the rows a disc
     rows: [ours_gradient, ours_fixed_height, reference]   #   agent of this radius would touch on its way (decoding.footprint_obstacles)
     radius: agent             # metres, or agent = embodiment agent_radius (0.1 m r2r_ce): not tuned
+  ledge_rows:                 # extra "…, footprint mask + ledge rule" rows (not in the paper; obstacle_map.ledge_cells): a row whose
+    rows: [ours_gradient, reference]   #   first observed cell is past the blind zone on a flat floor > max_drop below the foot
+    max_drop: max_climb       #   (the node is on a raised surface, its edge hidden below the camera) gets an obstacle at cut_col;
+    min_blind_cells: 3        #   cut_col chosen on TRAIN %Open of the footprint row (0: 96.99, 1: 96.61, 2: 96.37, off: 96.14;
+    confirm_cells: 2          #   found by diagnosing val_unseen's non-open picks, benchmarks/bench_open_diagnosis.py)
+    tolerance: 0.05
+    cut_col: 0
 
 holdout:                    # real meshes no predictor trains on: stages holdout_data -> evaluate_holdout
   dir: ../shared/data/meshes  # any folder of .glb/.gltf/.ply/.obj (MP3D/HM3D .glb: up_axis y)

@@ -39,8 +39,8 @@ from pipeline.predictions import align_predictions, read_predictions
 from pipeline.waypoint_table import load_waypoint_arrays
 
 OUT = Path("reports/benchmarks/open_diagnosis.json")
-ROWS = ("ours_gradient", "ours_gradient_footprint", "ours_fixed_height", "ours_fixed_height_footprint",
-        "reference", "reference_footprint", "depth_baseline")
+ROWS = ("ours_gradient", "ours_gradient_footprint", "ours_gradient_footprint_ledge", "ours_fixed_height",
+        "ours_fixed_height_footprint", "reference", "reference_footprint", "reference_footprint_ledge", "depth_baseline")
 LEVEL_M = 0.2  # m: a surface this close to the node's height is "the same level" (max_climb)
 CLASSES = ("behind_graze", "other_level", "blocked_cell", "outside")
 

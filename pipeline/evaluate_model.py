@@ -14,7 +14,9 @@ python -m pipeline.evaluate_model --model models/export/predictor.onnx \
     --table data/holdout/data/waypoints/holdout.parquet --out reports/x.json
 ```
 
-No retraining and no DVC: a user with a trained model and a new scene set (run the data stages,
+``--mask-radius R`` decodes with the footprint mask and ``--ledge`` adds the ledge rule (its
+settings, the camera and the map settings from ``--params``: the params that rendered the table),
+as the evaluate stage's footprint and ledge rows do. No retraining and no DVC: a user with a trained model and a new scene set (run the data stages,
 or the ``holdout_data`` stage, on it) gets the metrics in one command.
 """
 
@@ -32,6 +34,7 @@ from pipeline.io import InputError
 from pipeline.metrics.waypoint import (HEADLINE_KEYS, NodeContributions, bootstrap_difference, bootstrap_metrics,
                                        node_contributions, waypoint_metrics)
 from pipeline.model.decoding import DecodeConfig
+from pipeline.obstacle_map import LedgeRule
 from pipeline.predictions import NodePrediction, predictions_from_logits
 
 MODEL_SUFFIXES = (".ckpt", ".onnx", ".pt2")
@@ -218,6 +221,60 @@ def difference_notes(diffs: Mapping[str, Mapping[str, Mapping[str, Any]]], level
     return lines
 
 
+@dataclasses.dataclass(frozen=True)
+class LedgeRows:
+    """Extra rows decoded with the footprint mask plus the ledge rule (:class:`LedgeRule`)."""
+
+    rows: tuple[str, ...] = ()
+    max_drop: float | str = "max_climb"  # m, or "max_climb": the embodiment's max_climb
+    min_blind_cells: int = 3
+    confirm_cells: int = 2
+    tolerance: float = 0.05
+    cut_col: int = 0
+
+    def validate(self) -> None:
+        if isinstance(self.max_drop, str) and self.max_drop != "max_climb":
+            raise ValueError(f"ledge_rows.max_drop: expected metres or 'max_climb', got {self.max_drop!r}")
+
+    def rule(self, params: dict[str, Any]) -> LedgeRule:
+        """The validated :class:`LedgeRule` (``max_climb``: ``embodiment(params).max_climb``)."""
+        from pipeline.params import embodiment  # noqa: PLC0415
+
+        drop = float(embodiment(params).max_climb) if self.max_drop == "max_climb" else float(self.max_drop)
+        out = LedgeRule(drop, self.min_blind_cells, self.confirm_cells, self.tolerance, self.cut_col)
+        try:
+            out.validate()
+        except ValueError as exc:
+            raise ValueError(f"ledge_rows: {exc}") from exc
+        return out
+
+
+def table_ledge_cells(arrays: dict[str, Any], panorama_root: Path, map_params: dict[str, Any], rule: LedgeRule) -> np.ndarray:
+    """(N, 120, 12) uint8 ledge cells (:func:`ledge_cells`) of every node of a waypoint table, from
+    its depth panoramas (``panorama_path`` relative to ``panorama_root``), with the camera and
+    obstacle-map settings of ``map_params`` (the params that rendered them)."""
+    from pipeline.conventions import pinhole_intrinsics  # noqa: PLC0415
+    from pipeline.obstacle_map import cell_max_heights, ledge_cells, obstacle_config  # noqa: PLC0415
+    from pipeline.panorama_store import PanoramaReader  # noqa: PLC0415
+    from pipeline.params import embodiment  # noqa: PLC0415
+
+    cfg, body = obstacle_config(map_params), embodiment(map_params)
+    readers: dict[Path, PanoramaReader] = {}
+    out = np.zeros((len(arrays["scene_id"]), 120, 12), np.uint8)
+    try:
+        for i in range(len(out)):
+            path = panorama_root / str(arrays["panorama_path"][i])
+            reader = readers.setdefault(path, PanoramaReader(path))
+            depth = reader.depth(int(arrays["panorama_index"][i]))
+            k = pinhole_intrinsics(depth.shape[2], depth.shape[1], body.hfov)  # the stored views' size
+            heights, _ = cell_max_heights(depth, k, body.camera_height, cfg)
+            out[i] = ledge_cells(heights, rule)
+    finally:
+        for reader in readers.values():
+            reader.close()
+    return out
+
+
 def mask_column(mask: str, kind: str) -> str | None:
     """The table column of the reachability mask: ``mask`` ``input`` = the map the model reads
     (none for the depth input, as DC-VLN), ``none``, or ``gradient`` / ``height``."""
@@ -232,12 +289,14 @@ def mask_column(mask: str, kind: str) -> str | None:
 
 def evaluate_model(model: str | Path, table: str | Path, mask: str = "input", input_map: str = "gradient",
                    decode: DecodeConfig = DecodeConfig(), boot: BootstrapConfig = BootstrapConfig(), seed: int = 0,
-                   batch_size: int = 64, panorama_root: str | Path | None = None) -> dict[str, Any]:
+                   batch_size: int = 64, panorama_root: str | Path | None = None,
+                   ledge: LedgeRule | None = None, map_params: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Metrics (with CIs) of one predictor on one waypoint table; see the module docstring.
 
     ``mask``: ``input`` (the map the model reads; none for depth input), ``none``, ``gradient``
     or ``height``. ``panorama_root`` defaults to the folder that holds ``data/`` above the table
-    (the table stores repo-relative panorama paths).
+    (the table stores repo-relative panorama paths). ``ledge``: add the ledge rule's cells to the
+    mask (:func:`table_ledge_cells`, camera and map settings from ``map_params``).
     """
     from pipeline.waypoint_table import load_waypoint_arrays
 
@@ -245,9 +304,15 @@ def evaluate_model(model: str | Path, table: str | Path, mask: str = "input", in
     root = panorama_root if panorama_root is not None else _default_root(Path(table))
     logits, kind = model_logits(model, arrays, input_map, batch_size, root)
     mask_key = mask_column(mask, kind)
+    if ledge is not None:
+        if mask_key is None or map_params is None:
+            raise InputError("--ledge: needs a reachability mask (--mask input with an obstacle-map model, gradient "
+                             "or height) and the params that rendered the table (--params)")
+        arrays = {**arrays, f"{mask_key}+ledge": np.asarray(arrays[mask_key]) | table_ledge_cells(arrays, Path(root), map_params, ledge)}
+        mask_key = f"{mask_key}+ledge"
     scored = score_logits(Path(str(model)).stem, str(model), arrays, logits, mask_key, decode, boot, seed)
     return {"model": str(model), "table": str(table), "input": kind, "mask": mask_key or "none",
-            "decode": dataclasses.asdict(decode), "n_boot": boot.n_boot, **scored.metrics}
+            "decode": dataclasses.asdict(decode), "ledge_rule": dataclasses.asdict(ledge) if ledge is not None else None, "n_boot": boot.n_boot, **scored.metrics}
 
 
 def _default_root(table: Path) -> Path:
@@ -278,6 +343,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="keep picks whose logit is >= this fraction of the node's first pick (0 = off)")
     ap.add_argument("--mask-radius", type=float, default=0.0,
                     help="footprint mask: obstacles widened for a disc agent of this radius, m (0 = the paper's mask)")
+    ap.add_argument("--ledge", action="store_true",
+                    help="add the ledge rule to the mask (obstacle_map.ledge_cells; settings: --params evaluate.ledge_rows)")
+    ap.add_argument("--params", default="params.yaml",
+                    help="with --ledge: the params that rendered the table (embodiment, obstacle_maps) and evaluate.ledge_rows")
     ap.add_argument("--n-boot", type=int, default=BootstrapConfig.n_boot)
     ap.add_argument("--seed", type=int, default=0, help="bootstrap seed")
     ap.add_argument("--min-scenes", type=int, default=BootstrapConfig.min_scenes,
@@ -289,8 +358,15 @@ def main(argv: list[str] | None = None) -> int:
     decode.validate()
     boot = BootstrapConfig(n_boot=args.n_boot, min_scenes=args.min_scenes, block_m=args.block_m)
     boot.validate()
+    ledge, map_params = None, None
+    if args.ledge:
+        from pipeline.params import build, load_params, section  # noqa: PLC0415
+
+        map_params = load_params(args.params)
+        values = {k: v for k, v in section(map_params, "evaluate", args.params).get("ledge_rows", {}).items() if k != "rows"}
+        ledge = build(LedgeRows, values, "evaluate.ledge_rows", args.params).rule(map_params)
     result = evaluate_model(args.model, args.table, args.mask, args.input, decode, boot, args.seed,
-                            panorama_root=args.panorama_root)
+                            panorama_root=args.panorama_root, ledge=ledge, map_params=map_params)
     write_json(args.out, result)
     ci = result["ci_cluster"]
     print(f"{args.model} on {args.table} ({result['num_nodes']} nodes, {result['num_scenes']} scenes), "

@@ -364,3 +364,52 @@ def linear_reachability_mask(obstacle_map: np.ndarray, include_first: bool = Fal
     if include_first:
         blocked = np.concatenate([np.zeros((obs.shape[0], 1), bool), blocked[:, :-1]], axis=1)
     return ~blocked
+
+
+@dataclasses.dataclass(frozen=True)
+class LedgeRule:
+    """The decode-time ledge rule of :func:`ledge_cells` (not in the paper; metres)."""
+
+    max_drop: float = 0.2  # a floor more than this below the foot cannot be stepped down to (max_climb)
+    min_blind_cells: int = 3  # the row's first observed cell lies at or beyond this column (the blind zone)
+    confirm_cells: int = 2  # ... and the next n cells are observed and flat: a floor, not a descending stair
+    tolerance: float = 0.05  # flat: every one-cell height change within +- this
+    cut_col: int = 0  # the column that becomes an obstacle on a ledge row
+
+    def validate(self) -> None:
+        if self.max_drop <= 0:
+            raise ValueError(f"max_drop must be > 0 m, got {self.max_drop}")
+        if not 0 <= self.cut_col < NUM_DISTANCES:
+            raise ValueError(f"cut_col must be in [0, {NUM_DISTANCES}), got {self.cut_col}")
+        if not 0 < self.min_blind_cells < NUM_DISTANCES:
+            raise ValueError(f"min_blind_cells must be in [1, {NUM_DISTANCES}), got {self.min_blind_cells}")
+        if self.confirm_cells < 1:
+            raise ValueError(f"confirm_cells must be >= 1, got {self.confirm_cells}")
+        if self.tolerance < 0:
+            raise ValueError(f"tolerance must be >= 0 m, got {self.tolerance}")
+
+
+def ledge_cells(heights: np.ndarray, rule: LedgeRule = LedgeRule()) -> np.ndarray:
+    """bool (120, 12): an obstacle at ``rule.cut_col`` of every *ledge row*, else False.
+
+    A ledge row's first observed cell lies beyond the blind zone (column >= ``min_blind_cells``),
+    more than ``max_drop`` below the foot, and starts a flat floor (it and the next
+    ``confirm_cells`` cells observed, each one-cell change within ``tolerance``). The node then
+    stands on a raised surface whose edge hides in the ~1.25 m blind zone below the camera: the
+    climbing gradient sees only a descent, which it never marks. A staircase going down keeps
+    descending and does not match; a flat floor seen after the blind zone at the foot's height does
+    not either. ``heights`` is :func:`cell_max_heights`'s (120, 12) map, NaN = unobserved.
+    """
+    h = np.asarray(heights, np.float64)
+    observed = np.isfinite(h)
+    first = np.argmax(observed, axis=1)  # 0 for an all-unobserved row (excluded below)
+    n = rule.confirm_cells
+    cols = np.minimum(first[:, None] + np.arange(n + 1)[None, :], NUM_DISTANCES - 1)
+    window = np.take_along_axis(h, cols, axis=1)
+    with np.errstate(invalid="ignore"):
+        flat = np.all(np.abs(np.diff(window, axis=1)) <= rule.tolerance, axis=1)  # NaN compares False
+        low = window[:, 0] < -rule.max_drop
+    ledge = observed.any(axis=1) & (first >= rule.min_blind_cells) & (first + n < NUM_DISTANCES) & low & flat
+    out = np.zeros(h.shape, bool)
+    out[ledge, rule.cut_col] = True
+    return out

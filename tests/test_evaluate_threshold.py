@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 
+from pipeline.io import InputError
 from pipeline.metrics.waypoint import HEADLINE_KEYS
 from pipeline.params import ParamsError, build, load_params
 from pipeline.predictions import read_predictions
@@ -145,3 +146,58 @@ def test_footprint_rows_validation() -> None:
                      ({"rows": ["ours_gradient"], "radius": "robot"}, "metres or 'agent'")):
         with pytest.raises((ValueError, ParamsError), match=msg):
             build(EvaluateStage, {"footprint_rows": bad}, "evaluate")
+
+
+def test_ledge_rows_beside_their_footprint_rows(workspace: Path) -> None:  # noqa: F811
+    """Ledge rows: the footprint decode under the gradient map plus the ledge cells of the table's
+    own depth panoramas; every pick is reachable under that mask; an unreachable max_drop gives the
+    footprint row itself; a ledge row needs its footprint row."""
+    from pipeline.model.decoding import footprint_obstacles, linear_reachability_mask
+    from pipeline.obstacle_map import LedgeRule
+    from pipeline.stages.evaluate import table_ledge_cells
+    from pipeline.waypoint_table import load_waypoint_arrays
+
+    table = make_table(workspace, "val_unseen", 18, seed=5)
+    project = load_params(Path(__file__).resolve().parents[1] / "params.yaml")
+    base = {**PARAMS["evaluate"], "decode": {"k": 5, "include_first": True},
+            "footprint_rows": {"rows": ["ours_gradient", "reference"], "radius": "agent"}}
+    params = {**PARAMS, "embodiment": project["embodiment"], "obstacle_maps": project["obstacle_maps"],
+              "evaluate": {**base, "ledge_rows": {"rows": ["ours_gradient"], "max_drop": "max_climb"}}}
+    paths = EvalPaths(table=table, metrics=Path("reports/l.json"), detail=Path("reports/l_detail.json"),
+                      table_md=Path("reports/l.md"), predictions=Path("data/predictions/l.parquet"), name="l")
+    run(params, paths, stage_name="evaluate_l")
+    detail = json.loads(paths.detail.read_text())
+    assert "ours_gradient_footprint_ledge" in detail["rows"] and "reference_footprint_ledge" not in detail["rows"]
+    assert detail["ledge_rule"]["ours_gradient_footprint_ledge"]["max_drop"] == pytest.approx(0.2)
+    assert {"ours_gradient_footprint_ledge - ours_gradient_footprint",
+            "ours_gradient_footprint_ledge - depth_baseline"} <= set(detail["paired_differences"])
+    arrays = load_waypoint_arrays(table)
+    ledge = table_ledge_cells(arrays, Path("."), params, LedgeRule())
+    radius = detail["footprint_decode"]["ours_gradient_footprint"]["mask_radius"]
+    maps = torch.as_tensor(np.asarray(arrays["obstacle_gradient"]) | ledge)
+    reach = linear_reachability_mask(footprint_obstacles(maps, radius), include_first=True).numpy()
+    node = {(s, n): i for i, (s, n) in enumerate(zip(arrays["scene_id"], arrays["node_id"]))}
+    checked = 0
+    for r in read_predictions(paths.predictions):
+        if r.predictor == "ours_gradient_footprint_ledge":
+            assert reach[node[(r.scene_id, r.node_id)]][r.cells[:, 0], r.cells[:, 1]].all()
+            checked += len(r.cells)
+    assert checked > 0
+    # one command, same settings: the same row
+    import yaml
+
+    Path("ledge_params.yaml").write_text(yaml.safe_dump(params))
+    _same(_cli("--model", "models/obstacle_gradient/best.ckpt", "--table", str(table), "--mask-radius", str(radius),
+               "--ledge", "--params", "ledge_params.yaml"), detail["rows"]["ours_gradient_footprint_ledge"])
+    with pytest.raises(InputError, match="--ledge"):
+        _cli("--model", "models/depth/best.ckpt", "--table", str(table), "--ledge", "--params", "ledge_params.yaml")
+    never = {**params, "evaluate": {**base, "ledge_rows": {"rows": ["ours_gradient"], "max_drop": 100.0}}}
+    run(never, paths, stage_name="evaluate_l")
+    rows = json.loads(paths.detail.read_text())["rows"]
+    for k in HEADLINE_KEYS:
+        assert rows["ours_gradient_footprint_ledge"][k] == pytest.approx(rows["ours_gradient_footprint"][k])
+    for bad, msg in (({"ledge_rows": {"rows": ["ours_gradient"]}}, "not in footprint_rows"),
+                     ({"footprint_rows": {"rows": ["ours_gradient"]}, "ledge_rows": {"rows": ["ours_gradient"], "max_drop": "step"}},
+                      "metres or 'max_climb'")):
+        with pytest.raises((ValueError, ParamsError), match=msg):
+            build(EvaluateStage, bad, "evaluate")

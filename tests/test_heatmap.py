@@ -286,3 +286,17 @@ def test_scene_driver_accepts_graph_objects(real_graphs: dict[str, dict]) -> Non
     kept_a, dropped_a = scene_ground_truth(g, no_collisions)
     kept_b, dropped_b = scene_ground_truth(obj, no_collisions)
     assert list(kept_a) == list(kept_b) and dropped_a == dropped_b and len(kept_a) > 10
+
+
+def test_node_panorama_figure(tmp_path) -> None:
+    """The render stage's node figure: depth strip, RGB strip and polar maps, written as a PNG."""
+    from pipeline.viz.panorama import save_node_figure
+
+    rng = np.random.default_rng(0)
+    depth = rng.uniform(0.5, 5.0, (12, 8, 8)).astype(np.float32)
+    rgb = rng.integers(0, 255, (12, 6, 6, 3), dtype=np.uint8)
+    maps = {"gradient": rng.integers(0, 2, (120, 12)), "height": np.zeros((120, 12))}
+    save_node_figure(tmp_path / "node.png", depth, rgb, maps)
+    save_node_figure(tmp_path / "node_depth_only.png", depth, None, maps)
+    for name in ("node.png", "node_depth_only.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -127,3 +127,54 @@ def test_confirmed_slope_rule() -> None:
     assert steep0[:, 2].all()
     with pytest.raises(ValueError):
         ObstacleConfig(confirm_cells=-1).validate()
+
+
+def test_ledge_rule_on_height_rows() -> None:
+    """Ledge rows: first observed cell past the blind zone on a flat floor more than max_drop below
+    the foot. Descending stairs, level floors, near observations and unconfirmed rows do not match."""
+    from pipeline.obstacle_map import LedgeRule, ledge_cells
+
+    nan = np.nan
+    rows = {
+        "ledge": [nan] * 5 + [-0.36] * 7,
+        "stairs_down": [nan] * 4 + [-0.6, -0.77, -0.94, -1.11, -1.28, -1.45, nan, nan],
+        "level": [nan] * 5 + [0.0] * 7,
+        "step_of_max_drop": [nan] * 5 + [-0.19] * 7,  # within max_drop: the agent can step down
+        "seen_near": [nan, -0.36] + [-0.36] * 10,  # first observed before min_blind_cells
+        "unconfirmed": [nan] * 10 + [-0.4, -0.4],  # no room for confirm_cells after the first cell
+        "unobserved": [nan] * 12,
+        "ledge_then_gap": [nan] * 5 + [-0.4, nan, -0.4] + [nan] * 4,  # confirmation needs observed cells
+    }
+    h = np.full((120, 12), np.nan)
+    for i, r in enumerate(rows.values()):
+        h[i] = r
+    out = ledge_cells(h)
+    assert out.shape == (120, 12) and out.dtype == bool
+    assert out[0].tolist() == [True] + [False] * 11  # the cut at column 0
+    assert not out[1:].any()
+    assert ledge_cells(h, LedgeRule(cut_col=2))[0].tolist() == [False, False, True] + [False] * 9
+    assert not ledge_cells(h, LedgeRule(max_drop=0.5)).any()
+    for bad in (LedgeRule(max_drop=0.0), LedgeRule(cut_col=12), LedgeRule(min_blind_cells=0),
+                LedgeRule(confirm_cells=0), LedgeRule(tolerance=-0.1)):
+        with pytest.raises(ValueError):
+            bad.validate()
+
+
+def test_ledge_rule_on_a_rendered_platform() -> None:
+    """A node on a 0.4 m platform whose edges lie inside the blind zone: the climbing gradient map
+    shows nothing, the ledge rule marks every row; on the floor next to it, no row."""
+    from pipeline.obstacle_map import ledge_cells
+
+    b = MeshBuilder()
+    b.add_box((-6, -0.1, -6), (6, 0, 6), "floor", (180, 180, 180))
+    b.add_box((-0.6, 0, -0.6), (0.6, 0.4, 0.6), "platform", (120, 120, 120))
+    e = small_embodiment(size=128)
+    r = PanoramaRenderer(b.build(), e, RenderConfig(rgb=False, nthreads=1))
+    on_top = r.render_depth(np.array([0.0, 0.4, 0.0]), 0.0)
+    heights, _ = cell_max_heights(on_top, r.intrinsics, e.camera_height)
+    grad, _ = obstacle_maps(on_top, r.intrinsics, e.camera_height, ObstacleConfig())
+    assert not grad.any()  # a descent is never steep for the climbing gradient
+    ledge = ledge_cells(heights)
+    assert ledge[:, 0].mean() > 0.9 and not ledge[:, 1:].any()
+    beside = r.render_depth(np.array([3.0, 0.0, 3.0]), 0.0)
+    assert not ledge_cells(cell_max_heights(beside, r.intrinsics, e.camera_height)[0]).any()

@@ -35,6 +35,7 @@ from pipeline.model.lightning_module import (  # noqa: F401  (load_* re-exported
 )
 from pipeline.params import build, load_params, section
 from pipeline.tracking import git_commit
+from pipeline.tracking import tracking_uri as default_tracking_uri
 
 CKPT_BEST = "best"
 CKPT_LAST = "last"
@@ -192,7 +193,7 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     params = load_params(args.params)
     config = build(TrainConfig, section(params, args.section, args.params), args.section, args.params)
-    uri = args.tracking_uri or f"sqlite:///{Path('mlflow.db').resolve()}"
+    uri = args.tracking_uri or default_tracking_uri()
     run_name = os.environ.get("DVC_EXP_NAME") or config.name
     result = train_predictor(config, args.train, args.val, Path(args.models_dir) / config.name, uri, run_name)
     metrics_path = args.metrics or str(Path(config.csv_dir) / config.name / "summary.json")

@@ -7,7 +7,10 @@ learning-free reference; for each row named in ``evaluate.threshold_rows``, the 
 logits decoded with a score threshold (a variable number of waypoints, at most ``decode.k``:
 row key ``<row>_threshold``, label "..., threshold decoding"); and for each masked row in
 ``evaluate.footprint_rows.rows`` the same logits under the footprint mask (obstacles widened for a
-disc agent of ``radius`` m, ``agent`` = the embodiment's ``agent_radius``: row key ``<row>_footprint``).
+disc agent of ``radius`` m, ``agent`` = the embodiment's ``agent_radius``: row key ``<row>_footprint``);
+for each footprint row in ``evaluate.ledge_rows.rows`` the footprint mask plus the ledge rule
+(:func:`pipeline.obstacle_map.ledge_cells` on the cell heights of the table's depth panoramas: row
+key ``<row>_footprint_ledge``).
 Every metric carries a percentile bootstrap CI resampling scenes
 (headline) and one resampling nodes (detail). Writes reports/waypoint_metrics.json (DVC metrics:
 the five metrics per row, the CI bounds of %Open and Avg_Score for the rows the paper's claims
@@ -27,12 +30,12 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from pipeline.evaluate_model import (BootstrapConfig, Scored, checkpoint_logits, difference_notes, headline,
-                                     model_logits, paired_differences, score_logits)
+from pipeline.evaluate_model import (BootstrapConfig, LedgeRows, Scored, checkpoint_logits, difference_notes, headline,
+                                     model_logits, paired_differences, score_logits, table_ledge_cells)
 from pipeline.io import write_json, write_text
 from pipeline.metrics.waypoint import HEADLINE_KEYS, PUBLISHED_NOTE, PUBLISHED_TABLE_III, format_table_markdown
 from pipeline.model.decoding import DecodeConfig
-from pipeline.params import ParamsError, build, embodiment, section
+from pipeline.params import ParamsError, build, embodiment, load_params, section
 from pipeline.predictions import write_predictions
 from pipeline.stages.common import derived_seed, global_seed, print_summary, progress, stage_params
 from pipeline.tracking import tracking_uri
@@ -82,8 +85,13 @@ class EvaluateStage:
     # with k_min): the threshold with the lowest train |Δ| (pipeline/decode_threshold.py)
     threshold_rows: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
     footprint_rows: FootprintRows = FootprintRows()
+    ledge_rows: LedgeRows = LedgeRows()
 
     def validate(self) -> None:
+        for key in self.ledge_rows.rows:
+            if key not in self.footprint_rows.rows:
+                raise ValueError(f"ledge_rows.rows: {key!r} is not in footprint_rows.rows {list(self.footprint_rows.rows)} "
+                                 "(a ledge row is its footprint row plus the ledge rule)")
         for key in self.threshold_rows:
             if key not in ROWS or ROWS[key][1] is None:
                 raise ValueError(f"threshold_rows: {key!r} is not a trained row of {sorted(k for k, v in ROWS.items() if v[1])}")
@@ -135,6 +143,7 @@ class EvalPaths:
     predictions: Path = Path(f"data/predictions/{SPLIT}.parquet")
     figures: Path = Path("reports/figures/predictions")
     name: str = SPLIT  # table title, MLflow run name suffix and metric prefix
+    map_params: Path | None = None  # params.yaml that rendered the table's panoramas (None: the run's params)
     train_table: Path = TRAIN_TABLE  # where thresholds {choose: train} are chosen (panoramas relative to .)
     thresholds_from: Path | None = None  # reuse the thresholds an evaluate run chose (its detail report)
 
@@ -157,6 +166,7 @@ CLAIMS = (("ours_gradient", "depth_baseline"), ("ours_gradient", "ours_no_mask")
           ("ours_gradient", "ours_fixed_height"), ("ours_gradient", "reference"))
 THRESHOLD_SUFFIX = "_threshold"
 FOOTPRINT_SUFFIX = "_footprint"
+LEDGE_SUFFIX = "_footprint_ledge"
 
 
 def threshold_claims(rows: Sequence[str]) -> list[tuple[str, str]]:
@@ -179,6 +189,14 @@ def footprint_claims(rows: Sequence[str]) -> list[tuple[str, str]]:
     return pairs
 
 
+def ledge_claims(rows: Sequence[str]) -> list[tuple[str, str]]:
+    """Paired differences of the ledge rows: each against its footprint row, ours against the depth baseline."""
+    pairs = [(f"{k}{LEDGE_SUFFIX}", f"{k}{FOOTPRINT_SUFFIX}") for k in rows]
+    if "ours_gradient" in rows:
+        pairs.append((f"ours_gradient{LEDGE_SUFFIX}", "depth_baseline"))
+    return pairs
+
+
 def run(params: dict[str, Any], paths: EvalPaths = EvalPaths(), stage_name: str = "evaluate") -> dict[str, Scored]:
     """Score every row of :data:`ROWS` on ``paths.table`` and write every report of ``paths``."""
     stage = build(EvaluateStage, section(params, "evaluate"), "evaluate")
@@ -190,6 +208,12 @@ def run(params: dict[str, Any], paths: EvalPaths = EvalPaths(), stage_name: str 
         chosen, choice = _train_thresholds(stage, paths)
         thresholds = {k: {**thresholds, **chosen}[k] for k in stage.threshold_rows}
     footprint = stage.footprint_rows.decode(stage.decode, params)
+    if stage.ledge_rows.rows:
+        map_params = load_params(paths.map_params) if paths.map_params is not None else params
+        ledge = table_ledge_cells(arrays, paths.panorama_root, map_params, stage.ledge_rows.rule(params))
+        for key in stage.ledge_rows.rows:
+            mask_key = ROWS[key][2]
+            arrays[f"{mask_key}+ledge"] = np.asarray(arrays[mask_key]) | ledge
     scored: dict[str, Scored] = {}
     for key, (label, variant, mask_key) in progress(ROWS.items(), f"{stage_name} rows", len(ROWS)):
         if variant is None:
@@ -206,9 +230,13 @@ def run(params: dict[str, Any], paths: EvalPaths = EvalPaths(), stage_name: str 
         if key in stage.footprint_rows.rows:
             scored[key + FOOTPRINT_SUFFIX] = score_logits(key + FOOTPRINT_SUFFIX, f"{label}, footprint mask (r {footprint.mask_radius:.2f} m)",
                                                           arrays, logits, mask_key, footprint, stage.bootstrap, seed)
+        if key in stage.ledge_rows.rows:
+            scored[key + LEDGE_SUFFIX] = score_logits(key + LEDGE_SUFFIX, f"{label}, footprint mask + ledge rule",
+                                                      arrays, logits, f"{mask_key}+ledge", footprint, stage.bootstrap, seed)
     diffs = paired_differences(scored, CLAIMS, arrays, stage.bootstrap, seed)
     diffs.update(paired_differences(scored, threshold_claims(list(thresholds)), arrays, stage.bootstrap, seed, HEADLINE_KEYS))
     diffs.update(paired_differences(scored, footprint_claims(stage.footprint_rows.rows), arrays, stage.bootstrap, seed))
+    diffs.update(paired_differences(scored, ledge_claims(stage.ledge_rows.rows), arrays, stage.bootstrap, seed))
     write_predictions(paths.predictions, [r for s in scored.values() for r in s.records])
     n = len(arrays["scene_id"])
     scenes = int(len(set(arrays["scene_id"].tolist())))
@@ -224,6 +252,8 @@ def run(params: dict[str, Any], paths: EvalPaths = EvalPaths(), stage_name: str 
         "threshold_decode": {k + THRESHOLD_SUFFIX: dataclasses.asdict(c) for k, c in thresholds.items()},
         "threshold_choice": choice,
         "footprint_decode": {k + FOOTPRINT_SUFFIX: dataclasses.asdict(footprint) for k in stage.footprint_rows.rows},
+        "ledge_rule": ({k + LEDGE_SUFFIX: dataclasses.asdict(stage.ledge_rows.rule(params)) for k in stage.ledge_rows.rows}
+                       if stage.ledge_rows.rows else {}),
         "paired_differences": diffs,
         "published_table_iii": {"note": PUBLISHED_NOTE, "rows": PUBLISHED_TABLE_III},
     })
@@ -242,7 +272,7 @@ def run(params: dict[str, Any], paths: EvalPaths = EvalPaths(), stage_name: str 
 
         rng = np.random.default_rng(derived_seed(global_seed(params), "evaluate-figures"))
         idx = sorted(rng.choice(n, size=min(stage.figure_nodes, n), replace=False).tolist())
-        shown = [k for k in scored if not k.endswith(FOOTPRINT_SUFFIX) or k == f"ours_gradient{FOOTPRINT_SUFFIX}"]
+        shown = [k for k in scored if not k.endswith((FOOTPRINT_SUFFIX, LEDGE_SUFFIX)) or k == f"ours_gradient{FOOTPRINT_SUFFIX}"]
         labels = {scored[k].label: [r.cells for r in scored[k].records] for k in shown}
         save_prediction_figures(paths.figures, arrays, {k.replace(", threshold", ",\nthreshold").replace(", footprint", ",\nfootprint"): v
                                                         for k, v in labels.items()}, idx)
@@ -308,6 +338,9 @@ def _log_mlflow(scored: dict[str, Scored], diffs: dict, stage: EvaluateStage, pa
         if stage.footprint_rows.rows:
             mlflow.log_params({"footprint_rows.rows": ",".join(stage.footprint_rows.rows),
                                "footprint_rows.radius": stage.footprint_rows.radius})
+        if stage.ledge_rows.rows:
+            mlflow.log_params({f"ledge_rows.{k}": (",".join(v) if k == "rows" else v)
+                               for k, v in dataclasses.asdict(stage.ledge_rows).items()})
         for key, s in scored.items():
             m = s.metrics
             vals = {f"{key}/{k}": v for k, v in m.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}

@@ -25,6 +25,7 @@ PATHS = EvalPaths(
     figures=Path("reports/figures/predictions_holdout"),
     name=f"{SPLIT} (real meshes, never trained on)",
     thresholds_from=Path("reports/waypoint_metrics_detail.json"),  # thresholds the evaluate stage chose on train
+    map_params=HOLDOUT_DIR / "params.yaml",  # the holdout workspace's params (its embodiment and map settings)
 )
 
 

@@ -187,8 +187,7 @@ def _figures(records: list[dict], episodes: dict[str, Any], scenes: SceneCache, 
 def _log_mlflow(nav: dict[str, Any], metrics: dict[str, Any], label: str) -> None:
     import mlflow
 
-    from pipeline.tracking import git_commit
-    from pipeline.tracking import tracking_uri
+    from pipeline.tracking import git_commit, tracking_uri
 
     mlflow.set_tracking_uri(tracking_uri())
     mlflow.set_experiment("navigation")

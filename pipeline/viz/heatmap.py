@@ -8,6 +8,7 @@ the viewer): x to the right and z growing **downwards**, so clockwise headings l
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -41,8 +42,9 @@ def _edges() -> tuple[np.ndarray, np.ndarray]:
     return theta, radius
 
 
-def polar_axes(fig: Figure, *args: int) -> Axes:
-    """A polar subplot with row 0 at the top and angles clockwise."""
+def polar_axes(fig: Figure, *args: Any) -> Axes:
+    """A polar subplot (``fig.add_subplot`` position: nrows, ncols, index or a SubplotSpec) with
+    row 0 at the top and angles clockwise."""
     ax = fig.add_subplot(*args, projection="polar")
     ax.set_theta_zero_location("N")
     ax.set_theta_direction(-1)

@@ -1,7 +1,7 @@
 """Figures of one node's panorama and obstacle maps (matplotlib, Agg backend).
 
-``plot_polar_grid`` draws any (120, 12) grid as a polar plot: row angle clockwise from the
-agent's heading (0 at the top), radius by column (cell d spans [0.25 (d+1), 0.25 (d+2)) m).
+The polar maps are drawn by :func:`pipeline.viz.heatmap.plot_polar_grid` (row angle clockwise
+from the agent's heading, 0 at the top; radius by column).
 """
 
 from __future__ import annotations
@@ -14,29 +14,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from pipeline.conventions import ANGLE_BIN, DISTANCE_BIN, NUM_ANGLES, NUM_DISTANCES  # noqa: E402
 from pipeline.io import atomic_path  # noqa: E402
-
-
-def plot_polar_grid(ax, grid: np.ndarray, title: str = "", cmap: str = "Greys", vmin: float | None = 0.0, vmax: float | None = None):
-    """Draw a (120, 12) grid on a polar ``ax`` (``subplot_kw={"projection": "polar"}``).
-
-    Row i is drawn at i * 3 deg clockwise from the top (the agent's heading); returns the mesh.
-    """
-    g = np.asarray(grid, dtype=np.float64)
-    if g.shape != (NUM_ANGLES, NUM_DISTANCES):
-        raise ValueError(f"grid must be (120, 12), got {g.shape}")
-    theta = (np.arange(NUM_ANGLES + 1) - 0.5) * ANGLE_BIN  # row edges
-    radius = DISTANCE_BIN * (np.arange(NUM_DISTANCES + 1) + 1)
-    ax.set_theta_zero_location("N")
-    ax.set_theta_direction(-1)  # clockwise
-    mesh = ax.pcolormesh(theta, radius, g.T, cmap=cmap, vmin=vmin, vmax=vmax, shading="flat")
-    ax.set_ylim(0, radius[-1])
-    ax.set_yticks([1.0, 2.0, 3.0])
-    ax.tick_params(labelsize=6)
-    if title:
-        ax.set_title(title, fontsize=8)
-    return mesh
+from pipeline.viz.heatmap import plot_polar_grid, polar_axes  # noqa: E402
 
 
 def plot_view_strip(axes, views: np.ndarray, depth: bool = True, max_depth: float = 10.0) -> None:
@@ -61,8 +40,8 @@ def node_figure(depth: np.ndarray, rgb: np.ndarray | None, maps: dict[str, np.nd
     n = max(len(maps), 1)
     width = 12 // n
     for j, (name, m) in enumerate(maps.items()):
-        ax = fig.add_subplot(grid[rows - 1, j * width:(j + 1) * width], projection="polar")
-        plot_polar_grid(ax, m, title=name, vmax=1.0)
+        ax = polar_axes(fig, grid[rows - 1, j * width:(j + 1) * width])
+        plot_polar_grid(ax, m, name, "Greys", 0.0, 1.0)
     return fig
 
 
