@@ -157,25 +157,36 @@ def size_pairs(sizes: list[int]) -> list[tuple[int, int]]:
     return pairs
 
 
-def size_differences(points: list[dict], val: Path, decode: DecodeConfig, boot: BootstrapConfig,
-                     panorama_root: Path) -> dict:
-    """Paired scene-bootstrap CIs of (more houses - fewer houses) for %Open and Avg_Score, from the
-    points' kept best checkpoints scored on the same val nodes (evaluate stage's code); a tie when
-    the interval contains 0. Points whose checkpoint is gone are left out."""
+def point_differences(results: dict[str, list[dict]], val: Path, decode: DecodeConfig, boot: BootstrapConfig,
+                      panorama_root: Path) -> tuple[dict, dict]:
+    """Paired scene-bootstrap CIs for %Open and Avg_Score from the points' kept best checkpoints,
+    scored on the same val nodes (the evaluate stage's code): per variant (more houses - fewer
+    houses), and between the first two variants at each size both have (e.g. ours - depth at 192
+    houses); a tie when the interval contains 0. Points whose checkpoint is gone are left out."""
     from pipeline.evaluate_model import mask_column, model_logits, paired_differences, score_logits
     from pipeline.waypoint_table import load_waypoint_arrays
 
     arrays = load_waypoint_arrays(val)
-    scored = {}
-    for p in points:
-        ckpt = p.get("best_ckpt")
-        if not ckpt or not Path(ckpt).is_file():
-            continue
-        logits, kind = model_logits(ckpt, arrays, "gradient", 64, panorama_root)
-        key = f"{p['houses']} houses"
-        scored[key] = score_logits(key, key, arrays, logits, mask_column("input", kind), decode, boot, 0)
-    pairs = [(f"{a} houses", f"{b} houses") for a, b in size_pairs([p["houses"] for p in points])]
-    return paired_differences(scored, pairs, arrays, boot, 0)
+    scored: dict[str, dict] = {}
+    for v, points in results.items():
+        scored[v] = {}
+        for p in points:
+            ckpt = p.get("best_ckpt")
+            if not ckpt or not Path(ckpt).is_file():
+                continue
+            logits, kind = model_logits(ckpt, arrays, "gradient", 64, panorama_root)
+            key = f"{p['houses']} houses"
+            scored[v][key] = score_logits(key, key, arrays, logits, mask_column("input", kind), decode, boot, 0)
+    sizes = {v: paired_differences(scored[v], [(f"{a} houses", f"{b} houses") for a, b in size_pairs([p["houses"] for p in pts])],
+                                   arrays, boot, 0) for v, pts in results.items()}
+    variants = list(results)
+    between: dict = {}
+    if len(variants) >= 2:
+        a, b = variants[:2]
+        both = {f"{v} {k}": sc for v in (a, b) for k, sc in scored[v].items()}
+        pairs = [(f"{a} {k}", f"{b} {k}") for k in scored[a] if k in scored[b]]
+        between = paired_differences(both, pairs, arrays, boot, 0)
+    return sizes, between
 
 
 def plot_curve(results: dict[str, list[dict]], out: Path) -> None:
@@ -279,8 +290,8 @@ def main(argv: list[str] | None = None) -> None:
                 write_json(Path(args.out), _report(args, decode, subsets, results, complete=False, **extra))
                 plot_curve(results, Path(args.figure))  # the partial curve survives an interrupted run too
                 print(v, n, {k: round(float(m[k]), 3) for k in HEADLINE_KEYS}, f"{seconds:.0f} s", flush=True)
-        extra["size_differences"] = {v: size_differences(pts, val, decode, BootstrapConfig(n_boot=args.n_boot), pano_root)
-                                     for v, pts in results.items()}
+        extra["size_differences"], extra["variant_differences"] = point_differences(
+            results, val, decode, BootstrapConfig(n_boot=args.n_boot), pano_root)
     extra["not_run"] = predicted_cost(results, build_cost, args.not_run, val_houses)
     for row in extra["skipped"]:  # the training cost a skipped point would have had, from the same fit
         if results.get(row["variant"]):
@@ -292,7 +303,7 @@ def main(argv: list[str] | None = None) -> None:
 
 def _report(args: argparse.Namespace, decode: DecodeConfig, subsets: dict[int, list[str]], results: dict,
             complete: bool, build_cost: dict | None, not_run: dict, skipped: list,
-            size_differences: dict | None = None) -> dict:
+            size_differences: dict | None = None, variant_differences: dict | None = None) -> dict:
     import torch
 
     return {"tiny_smoke_check": bool(args.tiny), "train": str(args.train), "val": str(args.val),
@@ -300,6 +311,7 @@ def _report(args: argparse.Namespace, decode: DecodeConfig, subsets: dict[int, l
             "decode": dataclasses.asdict(decode), "subsets": {str(k): v for k, v in subsets.items()},
             "variants": results, "complete": complete, "torch_threads": torch.get_num_threads(),
             "build_cost": build_cost, "not_run": not_run, "size_differences": size_differences or {},
+            "variant_differences": variant_differences or {},
             "skipped": skipped,
             "note": "nested seeded subsets of the training houses; val table fixed; CIs: scene bootstrap; "
                     "seconds on a shared machine (compare within this run)"}

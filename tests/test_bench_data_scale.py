@@ -91,7 +91,7 @@ def test_tiny_run_writes_points_and_resume_does_not_retrain(tmp_path, monkeypatc
     from benchmarks.bench_data_scale import main
 
     out, fig = tmp_path / "scale.json", tmp_path / "scale.png"
-    argv = ["--tiny", "--houses", "1", "2", "--variants", "obstacle_gradient", "--n-boot", "10",
+    argv = ["--tiny", "--houses", "1", "2", "--variants", "obstacle_gradient", "obstacle_height", "--n-boot", "10",
             "--not-run", "4", "--out", str(out), "--figure", str(fig)]
     main(argv)
     first = json.loads(out.read_text())
@@ -99,6 +99,10 @@ def test_tiny_run_writes_points_and_resume_does_not_retrain(tmp_path, monkeypatc
     assert first["not_run"]["4"]["train_seconds_predicted"]["obstacle_gradient"] > 0
     diff = first["size_differences"]["obstacle_gradient"]["2 houses - 1 houses"]["pct_open"]
     assert diff["low"] <= diff["difference"] <= diff["high"]
+    between = first["variant_differences"]  # the first two variants at each size, paired on the same nodes
+    assert set(between) == {f"obstacle_gradient {n} houses - obstacle_height {n} houses" for n in (1, 2)}
+    d = between["obstacle_gradient 2 houses - obstacle_height 2 houses"]["avg_score"]
+    assert d["low"] <= d["difference"] <= d["high"] and d["verdict"]
 
     def no_training(*a, **k):
         raise AssertionError("a kept point was retrained")
@@ -108,7 +112,7 @@ def test_tiny_run_writes_points_and_resume_does_not_retrain(tmp_path, monkeypatc
     assert json.loads(out.read_text())["variants"] == first["variants"]
     main(argv + ["--resume", "--no-train", "--variants", "obstacle_gradient", "depth"])  # depth never trained
     last = json.loads(out.read_text())
-    assert last["variants"] == first["variants"]
+    assert last["variants"] == {"obstacle_gradient": first["variants"]["obstacle_gradient"]}
     assert [(s["variant"], s["houses"]) for s in last["skipped"]] == [("depth", 1), ("depth", 2)]
 
 
