@@ -29,7 +29,7 @@ CLI::
 
     python -m pipeline.predict --model models/export/predictor.onnx --obstacle-map map.npy
     python -m pipeline.predict --model models/export/predictor.pt2 --depth pano.npz \
-        [--camera-height 1.25] [--hfov 90] [--heading 0.0] [--position X Y Z]
+        [--camera-height 1.25] [--hfov 90] [--heading 0.0] [--position X Y Z] [--ledge]
 
 ``pano.npz`` holds ``depth`` (12, H, W) metres and optionally ``camera_height`` and ``hfov``
 (else the exported camera is used).
@@ -158,13 +158,18 @@ class WaypointPredictor:
             return self._module(torch.from_numpy(maps)).numpy().astype(np.float32)
 
     def from_obstacle_map(
-        self, obstacle_map: Any, heading: Any = 0.0, position: Any = None
+        self, obstacle_map: Any, heading: Any = 0.0, position: Any = None, mask: Any = None
     ) -> list[Waypoint] | list[list[Waypoint]]:
-        """Waypoints of one map (list) or of a batch (list of lists); heading/position per map or shared."""
+        """Waypoints of one map (list) or of a batch (list of lists); heading/position per map or shared.
+        ``mask``: the map the reachability mask is built from, same shape (default: the obstacle map
+        itself; e.g. the map OR ledge cells)."""
         from pipeline.model.decoding import decode  # noqa: PLC0415
 
         maps, single = as_maps(obstacle_map)
-        wp = decode(self.logits(maps), maps, self.decode_config)
+        masks = maps if mask is None else as_maps(mask)[0]
+        if masks.shape != maps.shape:
+            raise InputError(f"mask shape {masks.shape} does not match the obstacle maps' {maps.shape}")
+        wp = decode(self.logits(maps), masks, self.decode_config)
         headings = _per_batch(heading, len(maps), False)
         positions = _per_batch(position, len(maps), True)
         out = []
@@ -186,20 +191,43 @@ class WaypointPredictor:
         camera height (m) and horizontal FOV (deg) default to the exported embodiment's."""
         from pipeline.obstacle_map import obstacle_maps  # noqa: PLC0415
 
-        d = np.asarray(depth, np.float32)
-        if d.ndim != 3 or d.shape[0] != cv.NUM_VIEWS:
-            raise InputError(f"depth panorama must be (12, H, W) metres, got shape {d.shape}")
+        d = self._depth(depth)
         height, fov = self._camera(camera_height, hfov)
         intr = cv.pinhole_intrinsics(d.shape[2], d.shape[1], fov)
         gradient, _height = obstacle_maps(d, intr, height, self.obstacle_config)
         return gradient
 
+    @staticmethod
+    def _depth(depth: Any) -> np.ndarray:
+        d = np.asarray(depth, np.float32)
+        if d.ndim != 3 or d.shape[0] != cv.NUM_VIEWS:
+            raise InputError(f"depth panorama must be (12, H, W) metres, got shape {d.shape}")
+        return d
+
+    def ledge_cells_from_depth(self, depth: Any, camera_height: float | None = None, hfov: float | None = None,
+                               rule: Any = None) -> np.ndarray:
+        """Ledge cells ``(120, 12)`` uint8 (:func:`pipeline.obstacle_map.ledge_cells`, not in the
+        paper) of a ``(12, H, W)`` z-depth panorama; ``rule`` a :class:`~pipeline.obstacle_map.LedgeRule`
+        (default: its defaults, ``max_drop`` 0.2 m, the evaluate stage's settings for r2r_ce)."""
+        from pipeline.obstacle_map import LedgeRule, cell_max_heights, ledge_cells  # noqa: PLC0415
+
+        d = self._depth(depth)
+        height, fov = self._camera(camera_height, hfov)
+        heights, _ = cell_max_heights(d, cv.pinhole_intrinsics(d.shape[2], d.shape[1], fov), height, self.obstacle_config)
+        return ledge_cells(heights, rule if rule is not None else LedgeRule()).astype(np.uint8)
+
     def from_depth_panorama(
         self, depth: Any, camera_height: float | None = None, hfov: float | None = None, heading: float = 0.0,
-        position: Any = None,
+        position: Any = None, ledge: Any = None,
     ) -> list[Waypoint]:
-        """Waypoints from a 12-view depth panorama via the gradient obstacle map."""
-        return self.from_obstacle_map(self.obstacle_map_from_depth(depth, camera_height, hfov), heading, position)  # type: ignore[return-value]
+        """Waypoints from a 12-view depth panorama via the gradient obstacle map. ``ledge``: a
+        :class:`~pipeline.obstacle_map.LedgeRule` (or True for its defaults) adds the ledge rule's
+        cells to the reachability mask (the model still reads the paper's map; not in the paper)."""
+        grad = self.obstacle_map_from_depth(depth, camera_height, hfov)
+        if ledge is None or ledge is False:
+            return self.from_obstacle_map(grad, heading, position)  # type: ignore[return-value]
+        cells = self.ledge_cells_from_depth(depth, camera_height, hfov, None if ledge is True else ledge)
+        return self.from_obstacle_map(grad, heading, position, mask=grad | cells)  # type: ignore[return-value]
 
 
 def _sidecar(model: Path, need: bool) -> dict[str, Any] | None:
@@ -265,7 +293,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--hfov", type=float, default=None, help="degrees (default: from the .npz, else the exported model's)")
     ap.add_argument("--heading", type=float, default=0.0, help="agent heading, radians clockwise from +z")
     ap.add_argument("--position", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"))
+    ap.add_argument("--ledge", action="store_true",
+                    help="with --depth: add the ledge rule to the mask (obstacle_map.LedgeRule defaults; not in the paper)")
     args = ap.parse_args(argv)
+    if args.ledge and not args.depth:
+        ap.error("--ledge needs --depth (the rule reads the panorama's cell heights)")
     try:
         predictor = WaypointPredictor(args.model)
         if args.obstacle_map:
@@ -277,7 +309,8 @@ def main(argv: list[str] | None = None) -> int:
                 raise InputError(f"depth panorama {args.depth}: expected an .npz with a 'depth' array")
             cam = _setting(args.camera_height, data, "camera_height", predictor.camera_height)
             hfov = _setting(args.hfov, data, "hfov", predictor.hfov)
-            result = predictor.from_depth_panorama(data["depth"], cam, hfov, args.heading, args.position)
+            result = predictor.from_depth_panorama(data["depth"], cam, hfov, args.heading, args.position,
+                                                   ledge=True if args.ledge else None)
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

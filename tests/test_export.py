@@ -230,7 +230,6 @@ def realistic_maps() -> np.ndarray:
     """Gradient obstacle maps rendered in a small procedural house with params' obstacle settings,
     plus a map blocked from column 4 everywhere and the staircase map."""
     from pipeline.obstacle_map import obstacle_config, obstacle_maps
-    from pipeline.params import build, section
     from pipeline.render import PanoramaRenderer, RenderConfig
     from pipeline.scenes.procedural import HouseConfig, generate_house
     from tests.test_render import small_embodiment
@@ -279,7 +278,7 @@ def test_sidecar_records_the_settings_and_arguments_override(exported_with_param
     from pipeline.export import read_metadata
     from pipeline.model.decoding import DecodeConfig
     from pipeline.obstacle_map import obstacle_config
-    from pipeline.params import build, embodiment, section
+    from pipeline.params import embodiment
 
     params = _params()
     _, metrics = exported_with_params["far_bias"]
@@ -404,3 +403,34 @@ def test_export_stage_writes_models_sidecar_and_reports(tmp_path: Path, monkeypa
     assert json.loads((tmp_path / "reports/export.json").read_text())["parity_ok"] is True
     pred = WaypointPredictor(tmp_path / "models/export/predictor.onnx")
     assert pred.decode_config == _evaluate_decode(_params()) and pred.metadata["variant"] == "obstacle_gradient"
+
+
+def test_ledge_rule_through_the_exported_api_and_cli(exported: tuple[nn.Module, dict], tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    """A node on a 0.4 m platform whose edges hide in the blind zone: the far-preferring stand-in
+    picks far cells under the paper's mask; with the ledge rule every pick on a ledge row stays at
+    the cut column (the model's input is unchanged); the CLI's --ledge gives the same waypoints."""
+    from pipeline.render import PanoramaRenderer, RenderConfig
+    from pipeline.scenes.builder import MeshBuilder
+    from tests.test_render import small_embodiment
+
+    _, metrics = exported
+    pred = WaypointPredictor(metrics["onnx_path"])
+    b = MeshBuilder()
+    b.add_box((-6, -0.1, -6), (6, 0, 6), "floor", (180, 180, 180))
+    b.add_box((-0.6, 0, -0.6), (0.6, 0.4, 0.6), "platform", (120, 120, 120))
+    body = small_embodiment(size=128)
+    depth = PanoramaRenderer(b.build(), body, RenderConfig(rgb=False, nthreads=1)).render_depth(np.array([0.0, 0.4, 0.0]), 0.0)
+    cells = pred.ledge_cells_from_depth(depth, body.camera_height, body.hfov)
+    assert cells[:, 0].mean() > 0.9 and not cells[:, 1:].any()
+    plain = pred.from_depth_panorama(depth, body.camera_height, body.hfov)
+    ledge = pred.from_depth_panorama(depth, body.camera_height, body.hfov, ledge=True)
+    assert max(wp["col"] for wp in plain) > 0
+    assert ledge and all(wp["col"] == 0 for wp in ledge if cells[wp["row"], 0])
+    np.savez(tmp_path / "platform.npz", depth=depth, camera_height=body.camera_height, hfov=body.hfov)
+    assert predict_main(["--model", metrics["onnx_path"], "--depth", str(tmp_path / "platform.npz"), "--ledge"]) == 0
+    assert json.loads(capsys.readouterr().out)["waypoints"] == ledge
+    with pytest.raises(SystemExit):
+        predict_main(["--model", metrics["onnx_path"], "--obstacle-map", str(tmp_path / "platform.npz"), "--ledge"])
+    with pytest.raises(InputError, match="mask shape"):
+        pred.from_obstacle_map(np.zeros((120, 12)), mask=np.zeros((2, 120, 12)))
