@@ -13,7 +13,7 @@ For each table (train, val_unseen, the held-out hospital) with the evaluate stag
    the hospital are reported, never used to choose.
 
 Usage: ``OMP_NUM_THREADS=1 python -m benchmarks.bench_ledge_rule [--out PATH]`` (about 2 min on one
-core: cell heights and logits of three tables).
+core: cell heights and logits of three tables, each read once).
 """
 
 from __future__ import annotations
@@ -89,10 +89,11 @@ def main() -> None:
             return {k: float(m[k]) for k in KEYS}
 
         entry["off"] = score(grad)
+        rule = build(LedgeRows, {**dataclasses.asdict(stage.ledge_rows), "rows": ()}, "evaluate.ledge_rows").rule(params)
+        rows = table_ledge_cells(arrays, root, map_params, rule).any(axis=2)  # the ledge rows: they do not depend on cut_col
         for cut in CUTS:
-            rule = build(LedgeRows, {**dataclasses.asdict(stage.ledge_rows), "cut_col": cut, "rows": ()},
-                         "evaluate.ledge_rows").rule(params)
-            ledge = table_ledge_cells(arrays, root, map_params, rule)
+            ledge = np.zeros_like(grad)
+            ledge[:, :, cut] = rows  # ledge_cells with cut_col = cut
             entry[f"cut_col_{cut}"] = {**score(grad | ledge), **rule_rows(ledge.astype(bool), arrays["open_mask"])}
         report["tables"][name] = entry
         print(name, {k: (v if not isinstance(v, dict) else {kk: v[kk] for kk in ("pct_open", "avg_score") if kk in v})
