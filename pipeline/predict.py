@@ -9,7 +9,7 @@ Conventions (:mod:`pipeline.conventions`):
   distance bin ``[0.25 (d+1), 0.25 (d+2))`` m.
 * Depth panorama: ``(12, H, W)`` z-depth in metres, view ``k`` at ``k * 30 deg`` clockwise from the
   heading, pinhole with square pixels and horizontal FOV ``hfov`` degrees; the gradient obstacle
-  map is built by :func:`pipeline.obstacle_map.obstacle_maps`.
+  map is built as :func:`pipeline.obstacle_map.obstacle_maps` builds it (``gradient_map`` of ``cell_max_heights``).
 * Decoding (:func:`pipeline.model.decoding.decode`): every cell beyond the first obstacle of its
   row is masked (linear reachability; the first obstacle cell itself too unless the decode
   settings' ``include_first``), softmax over the 1440 cells, greedy NMS top-K (or, with the
@@ -186,34 +186,36 @@ class WaypointPredictor:
             raise InputError(f"{self.path}: no camera_height / hfov in the model's metadata; pass them explicitly")
         return float(h), float(f)
 
-    def obstacle_map_from_depth(self, depth: Any, camera_height: float | None = None, hfov: float | None = None) -> np.ndarray:
-        """Gradient obstacle map ``(120, 12)`` uint8 of a ``(12, H, W)`` z-depth panorama (metres);
-        camera height (m) and horizontal FOV (deg) default to the exported embodiment's."""
-        from pipeline.obstacle_map import obstacle_maps  # noqa: PLC0415
+    def _cell_heights(self, depth: Any, camera_height: float | None, hfov: float | None) -> np.ndarray:
+        """Per-cell maximum heights ``(120, 12)`` (:func:`pipeline.obstacle_map.cell_max_heights`) of a
+        ``(12, H, W)`` z-depth panorama: what the gradient map and the ledge rule are built from."""
+        from pipeline.obstacle_map import cell_max_heights  # noqa: PLC0415
 
-        d = self._depth(depth)
-        height, fov = self._camera(camera_height, hfov)
-        intr = cv.pinhole_intrinsics(d.shape[2], d.shape[1], fov)
-        gradient, _height = obstacle_maps(d, intr, height, self.obstacle_config)
-        return gradient
-
-    @staticmethod
-    def _depth(depth: Any) -> np.ndarray:
         d = np.asarray(depth, np.float32)
         if d.ndim != 3 or d.shape[0] != cv.NUM_VIEWS:
             raise InputError(f"depth panorama must be (12, H, W) metres, got shape {d.shape}")
-        return d
+        height, fov = self._camera(camera_height, hfov)
+        heights, _ = cell_max_heights(d, cv.pinhole_intrinsics(d.shape[2], d.shape[1], fov), height, self.obstacle_config)
+        return heights
+
+    def obstacle_map_from_depth(self, depth: Any, camera_height: float | None = None, hfov: float | None = None) -> np.ndarray:
+        """Gradient obstacle map ``(120, 12)`` uint8 of a ``(12, H, W)`` z-depth panorama (metres);
+        camera height (m) and horizontal FOV (deg) default to the exported embodiment's."""
+        from pipeline.obstacle_map import gradient_map  # noqa: PLC0415
+
+        return gradient_map(self._cell_heights(depth, camera_height, hfov), self.obstacle_config)
 
     def ledge_cells_from_depth(self, depth: Any, camera_height: float | None = None, hfov: float | None = None,
                                rule: Any = None) -> np.ndarray:
         """Ledge cells ``(120, 12)`` uint8 (:func:`pipeline.obstacle_map.ledge_cells`, not in the
         paper) of a ``(12, H, W)`` z-depth panorama; ``rule`` a :class:`~pipeline.obstacle_map.LedgeRule`
         (default: its defaults, ``max_drop`` 0.2 m, the evaluate stage's settings for r2r_ce)."""
-        from pipeline.obstacle_map import LedgeRule, cell_max_heights, ledge_cells  # noqa: PLC0415
+        return self._ledge(self._cell_heights(depth, camera_height, hfov), rule)
 
-        d = self._depth(depth)
-        height, fov = self._camera(camera_height, hfov)
-        heights, _ = cell_max_heights(d, cv.pinhole_intrinsics(d.shape[2], d.shape[1], fov), height, self.obstacle_config)
+    @staticmethod
+    def _ledge(heights: np.ndarray, rule: Any) -> np.ndarray:
+        from pipeline.obstacle_map import LedgeRule, ledge_cells  # noqa: PLC0415
+
         return ledge_cells(heights, rule if rule is not None else LedgeRule()).astype(np.uint8)
 
     def from_depth_panorama(
@@ -222,11 +224,15 @@ class WaypointPredictor:
     ) -> list[Waypoint]:
         """Waypoints from a 12-view depth panorama via the gradient obstacle map. ``ledge``: a
         :class:`~pipeline.obstacle_map.LedgeRule` (or True for its defaults) adds the ledge rule's
-        cells to the reachability mask (the model still reads the paper's map; not in the paper)."""
-        grad = self.obstacle_map_from_depth(depth, camera_height, hfov)
+        cells to the reachability mask (the model still reads the paper's map; not in the paper).
+        The panorama's cell heights are computed once for both."""
+        from pipeline.obstacle_map import gradient_map  # noqa: PLC0415
+
+        heights = self._cell_heights(depth, camera_height, hfov)
+        grad = gradient_map(heights, self.obstacle_config)
         if ledge is None or ledge is False:
             return self.from_obstacle_map(grad, heading, position)  # type: ignore[return-value]
-        cells = self.ledge_cells_from_depth(depth, camera_height, hfov, None if ledge is True else ledge)
+        cells = self._ledge(heights, None if ledge is True else ledge)
         return self.from_obstacle_map(grad, heading, position, mask=grad | cells)  # type: ignore[return-value]
 
 
